@@ -1,0 +1,184 @@
+"""Commands and verdicts: what a client asks for, and what the server answers.
+
+A :class:`Command` is one of the paper's LABMATE commands (``RESET``, ``STOP``,
+``GO-FRWD``, ``GO-BKWD``, ``TURN-LEFT``, ``TURN-RIGHT``) or ``VELOCITY`` for clients
+that steer continuously.  It says *what* to do; who asks and at which priority is
+added by the server when a client submits it, and comes back in the :class:`Verdict`.
+
+Both are frozen pydantic models: a bad value fails where it enters, with a message
+that names the field and the value.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Annotated, Literal, Self
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+PRIORITY_HIGHEST = 1
+PRIORITY_LOWEST = 10
+
+Priority = Annotated[int, Field(ge=PRIORITY_HIGHEST, le=PRIORITY_LOWEST, strict=True)]
+"""1 is the highest priority, 10 the lowest; 1 is by convention collision avoidance."""
+
+
+class CommandName(StrEnum):
+    """The command vocabulary, spelled as the paper spells it (and as logs print it)."""
+
+    RESET = "RESET"
+    STOP = "STOP"
+    GO_FRWD = "GO-FRWD"
+    GO_BKWD = "GO-BKWD"
+    TURN_LEFT = "TURN-LEFT"
+    TURN_RIGHT = "TURN-RIGHT"
+    VELOCITY = "VELOCITY"
+
+
+_NEEDS: dict[CommandName, frozenset[str]] = {
+    CommandName.RESET: frozenset(),
+    CommandName.STOP: frozenset(),
+    CommandName.GO_FRWD: frozenset({"speed"}),
+    CommandName.GO_BKWD: frozenset({"speed"}),
+    CommandName.TURN_LEFT: frozenset({"angle"}),
+    CommandName.TURN_RIGHT: frozenset({"angle"}),
+    CommandName.VELOCITY: frozenset({"linear", "angular"}),
+}
+_PARAMETERS = ("speed", "angle", "linear", "angular")
+
+MOTION_COMMANDS = frozenset(
+    {
+        CommandName.GO_FRWD,
+        CommandName.GO_BKWD,
+        CommandName.TURN_LEFT,
+        CommandName.TURN_RIGHT,
+        CommandName.VELOCITY,
+    }
+)
+"""Commands that can set the robot moving (an emergency lock refuses these first)."""
+
+
+class Command(BaseModel):
+    """One command for the low-level controller.
+
+    ``speed`` is in m/s (``GO-FRWD``, ``GO-BKWD``; never negative: the name gives
+    the direction), ``angle`` in degrees (``TURN-LEFT``, ``TURN-RIGHT``; positive),
+    ``linear`` in m/s and ``angular`` in rad/s (``VELOCITY``, either sign).
+    ``ttl`` is an optional time-to-live in seconds: a command still pending when it
+    is older than that is answered ``expired`` instead of executed.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    name: CommandName
+    speed: Annotated[float, Field(ge=0.0)] | None = None
+    angle: Annotated[float, Field(gt=0.0, le=360.0)] | None = None
+    linear: float | None = None
+    angular: float | None = None
+    ttl: Annotated[float, Field(gt=0.0)] | None = None
+
+    @model_validator(mode="after")
+    def _parameters_match_name(self) -> Self:
+        needs = _NEEDS[self.name]
+        for field in _PARAMETERS:
+            value = getattr(self, field)
+            if field in needs and value is None:
+                raise ValueError(f"{self.name} needs field {field!r}")
+            if field not in needs and value is not None:
+                raise ValueError(f"{self.name} takes no field {field!r} (got {value!r})")
+        return self
+
+    # Constructors, one per command, so user code reads like the paper.
+    @classmethod
+    def reset(cls, *, ttl: float | None = None) -> Command:
+        return cls(name=CommandName.RESET, ttl=ttl)
+
+    @classmethod
+    def stop(cls, *, ttl: float | None = None) -> Command:
+        return cls(name=CommandName.STOP, ttl=ttl)
+
+    @classmethod
+    def go_forward(cls, speed: float = 0.3, *, ttl: float | None = None) -> Command:
+        return cls(name=CommandName.GO_FRWD, speed=speed, ttl=ttl)
+
+    @classmethod
+    def go_backward(cls, speed: float = 0.3, *, ttl: float | None = None) -> Command:
+        return cls(name=CommandName.GO_BKWD, speed=speed, ttl=ttl)
+
+    @classmethod
+    def turn_left(cls, angle: float = 15.0, *, ttl: float | None = None) -> Command:
+        return cls(name=CommandName.TURN_LEFT, angle=angle, ttl=ttl)
+
+    @classmethod
+    def turn_right(cls, angle: float = 15.0, *, ttl: float | None = None) -> Command:
+        return cls(name=CommandName.TURN_RIGHT, angle=angle, ttl=ttl)
+
+    @classmethod
+    def velocity(cls, linear: float, angular: float, *, ttl: float | None = None) -> Command:
+        return cls(name=CommandName.VELOCITY, linear=linear, angular=angular, ttl=ttl)
+
+    @property
+    def is_motion(self) -> bool:
+        return self.name in MOTION_COMMANDS
+
+    def __str__(self) -> str:
+        params = [f"{f}={getattr(self, f):g}" for f in _PARAMETERS if getattr(self, f) is not None]
+        return f"{self.name}({', '.join(params)})" if params else str(self.name)
+
+
+class Outcome(StrEnum):
+    """What became of a submitted command.  Every command gets exactly one."""
+
+    ACCEPTED = "accepted"
+    """It won its decision and the robot executed it."""
+    REJECTED = "rejected"
+    """Another command won the same decision; ``Verdict.executed`` names it."""
+    EXPIRED = "expired"
+    """It was older than its ``ttl`` when the server considered it."""
+    REFUSED = "refused"
+    """A lock refused it, its client disconnected, or the server is stopping."""
+    FAILED = "failed"
+    """It won, but the robot raised while executing it."""
+
+
+class Executed(BaseModel):
+    """The command a decision chose: what it was, who sent it, at which priority."""
+
+    model_config = ConfigDict(frozen=True)
+
+    id: int
+    client: str
+    client_id: int
+    priority: Priority
+    command: Command
+
+
+class Verdict(BaseModel):
+    """The server's answer to one submitted command.
+
+    ``id``, ``client`` (its name), ``client_id`` (its number, as the paper's logs
+    print it), ``priority`` and ``command`` describe the submission;
+    ``executed`` is the command that was chosen in its decision (itself, if it was
+    accepted; the winner, if it was rejected; ``None`` if nothing was chosen).
+    ``decision`` is the number of the decision that answered it (``None`` when it
+    was answered outside a decision, e.g. refused by an emergency lock).
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    kind: Literal["verdict"] = "verdict"
+    id: int
+    client: str
+    client_id: int
+    priority: Priority
+    command: Command
+    outcome: Outcome
+    executed: Executed | None = None
+    decision: int | None = None
+    submitted_at: float
+    decided_at: float
+    reason: str = ""
+
+    def log_line(self) -> str:
+        """The paper's style: ``Accepted GO-FRWD from 2``."""
+        return f"{self.outcome.capitalize()} {self.command.name} from {self.client_id}"

@@ -1,0 +1,134 @@
+"""The low-level controller: the one interface both the simulator and the serial
+driver implement, and the readings it returns.
+
+The server only ever talks to a :class:`Robot`.  Switching between the simulated
+LABMATE and a real one over a serial cable is choosing which object to pass.
+
+Units everywhere: metres, seconds, radians (headings, angular speeds) except where a
+command says degrees (the turn angle).  Times are the event loop's clock
+(``asyncio.get_running_loop().time()``), so they are virtual seconds in fast mode.
+A range of ``math.inf`` means *no echo*.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import StrEnum
+from typing import Literal, NamedTuple, Protocol, runtime_checkable
+
+from pydantic import BaseModel, ConfigDict
+
+from .commands import Command
+
+SONAR_COUNT = 24
+SONAR_SPACING_DEG = 15.0
+SONAR_FIRST_DEG = 7.5
+INFRARED_COUNT = 8
+
+
+def sonar_angles(count: int = SONAR_COUNT) -> tuple[float, ...]:
+    """Sonar bearings in radians, robot frame, counter-clockwise from straight ahead:
+    sonar 0 at +7.5 degrees, then every 15 degrees."""
+    return tuple(math.radians(SONAR_FIRST_DEG + SONAR_SPACING_DEG * i) for i in range(count))
+
+
+class Motion(StrEnum):
+    """What the robot is doing, as reaction control needs to know it."""
+
+    FORWARD = "forward"
+    BACKWARD = "backward"
+    ROTATING = "rotating"
+    STOPPED = "stopped"
+
+
+class Pose(NamedTuple):
+    """``(x, y, heading)``: metres, metres, radians counter-clockwise from +x."""
+
+    x: float
+    y: float
+    heading: float
+
+
+_READING = ConfigDict(frozen=True, ser_json_inf_nan="constants")
+
+
+class RobotState(BaseModel):
+    """The robot as its low-level controller reports it: odometry, not truth."""
+
+    model_config = _READING
+
+    kind: Literal["state"] = "state"
+    time: float
+    pose: Pose
+    linear: float
+    angular: float
+    motion: Motion
+
+
+class SonarScan(BaseModel):
+    """One firing of the sonar ring.
+
+    ``ranges[i]`` is sonar ``i``'s nearest echo in metres (``inf``: no echo), sonar
+    0 at +7.5 degrees and counter-clockwise; ``times[i]`` is when sonar ``i`` fired;
+    ``time`` is when the ring finished; ``pose`` is the odometry at that moment.
+    """
+
+    model_config = _READING
+
+    kind: Literal["sonar"] = "sonar"
+    time: float
+    ranges: tuple[float, ...]
+    times: tuple[float, ...]
+    pose: Pose
+
+
+class InfraredScan(BaseModel):
+    """The infrared proximity sensors: ``ranges[i]`` in metres, ``inf`` when nothing
+    is within their short range."""
+
+    model_config = _READING
+
+    kind: Literal["infrared"] = "infrared"
+    time: float
+    ranges: tuple[float, ...]
+
+
+class BumperState(BaseModel):
+    """The bumpers around the body: ``pressed[i]`` is True while bumper ``i`` touches."""
+
+    model_config = _READING
+
+    kind: Literal["bumpers"] = "bumpers"
+    time: float
+    pressed: tuple[bool, ...]
+
+    @property
+    def any(self) -> bool:
+        return any(self.pressed)
+
+
+class RobotError(Exception):
+    """The low-level controller could not do what it was asked (link down, refused)."""
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """The low-level controller.
+
+    ``execute`` carries out one command and returns once the robot has taken it
+    (a turn may still be in progress; :attr:`RobotState.motion` says so).
+    ``stop`` must work at any moment, also while an ``execute`` is in flight: it is
+    what emergency exits call directly.  Any method may raise :class:`RobotError`.
+    """
+
+    async def execute(self, command: Command) -> None: ...
+
+    async def stop(self) -> None: ...
+
+    async def read_state(self) -> RobotState: ...
+
+    async def read_sonars(self) -> SonarScan: ...
+
+    async def read_infrared(self) -> InfraredScan: ...
+
+    async def read_bumpers(self) -> BumperState: ...

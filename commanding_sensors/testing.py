@@ -1,0 +1,129 @@
+"""A small robot that only records what it is told: for tests, benchmarks and for
+trying the server without a simulator.
+
+It moves nowhere and senses nothing (every range is ``inf``), but it keeps the
+motion state a real base would report, records every command it executed and every
+stop, and can be made slow (``delay``) or faulty (``fail_on``) to exercise the
+server's rules.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Callable
+
+from .commands import Command, CommandName
+from .robot import (
+    INFRARED_COUNT,
+    SONAR_COUNT,
+    BumperState,
+    InfraredScan,
+    Motion,
+    Pose,
+    RobotError,
+    RobotState,
+    SonarScan,
+)
+
+_MOTION_OF = {
+    CommandName.GO_FRWD: Motion.FORWARD,
+    CommandName.GO_BKWD: Motion.BACKWARD,
+    CommandName.TURN_LEFT: Motion.ROTATING,
+    CommandName.TURN_RIGHT: Motion.ROTATING,
+    CommandName.STOP: Motion.STOPPED,
+}
+
+
+class RecordingRobot:
+    """Implements :class:`~commanding_sensors.robot.Robot`; records, never moves.
+
+    ``delay``: seconds each ``execute`` takes (0: returns at once, without yielding).
+    ``fail_on``: a predicate; ``execute`` raises :class:`RobotError` for commands it
+    accepts.  ``executed`` lists executed commands in order; ``stops`` counts stops.
+    """
+
+    def __init__(
+        self,
+        *,
+        delay: float = 0.0,
+        fail_on: Callable[[Command], bool] | None = None,
+        keep: bool = True,
+    ) -> None:
+        self.delay = delay
+        self.fail_on = fail_on
+        self.keep = keep
+        self.executed: list[Command] = []
+        self.executed_count = 0
+        self.stops = 0
+        self.motion = Motion.STOPPED
+        self.linear = 0.0
+        self.angular = 0.0
+        self.executing = False
+
+    async def execute(self, command: Command) -> None:
+        self.executing = True
+        try:
+            if self.delay > 0:
+                await asyncio.sleep(self.delay)
+            if self.fail_on is not None and self.fail_on(command):
+                raise RobotError(f"refused {command}")
+            self.executed_count += 1
+            if self.keep:
+                self.executed.append(command)
+            self._apply(command)
+        finally:
+            self.executing = False
+
+    def _apply(self, command: Command) -> None:
+        if command.name is CommandName.VELOCITY:
+            assert command.linear is not None and command.angular is not None
+            self.linear, self.angular = command.linear, command.angular
+            if command.linear > 0:
+                self.motion = Motion.FORWARD
+            elif command.linear < 0:
+                self.motion = Motion.BACKWARD
+            else:
+                self.motion = Motion.ROTATING if command.angular else Motion.STOPPED
+            return
+        if command.name in _MOTION_OF:
+            self.motion = _MOTION_OF[command.name]
+            self.linear = {Motion.FORWARD: 1.0, Motion.BACKWARD: -1.0}.get(self.motion, 0.0) * (
+                command.speed or 0.0
+            )
+
+    async def stop(self) -> None:
+        self.stops += 1
+        self.motion = Motion.STOPPED
+        self.linear = self.angular = 0.0
+
+    @property
+    def moving(self) -> bool:
+        return self.motion is not Motion.STOPPED
+
+    def _now(self) -> float:
+        return asyncio.get_running_loop().time()
+
+    async def read_state(self) -> RobotState:
+        return RobotState(
+            time=self._now(),
+            pose=Pose(0.0, 0.0, 0.0),
+            linear=self.linear,
+            angular=self.angular,
+            motion=self.motion,
+        )
+
+    async def read_sonars(self) -> SonarScan:
+        now = self._now()
+        return SonarScan(
+            time=now,
+            ranges=(math.inf,) * SONAR_COUNT,
+            times=(now,) * SONAR_COUNT,
+            pose=Pose(0.0, 0.0, 0.0),
+        )
+
+    async def read_infrared(self) -> InfraredScan:
+        return InfraredScan(time=self._now(), ranges=(math.inf,) * INFRARED_COUNT)
+
+    async def read_bumpers(self) -> BumperState:
+        return BumperState(time=self._now(), pressed=(False,) * 8)
