@@ -1,0 +1,384 @@
+"""The simulated LABMATE: a :class:`~commanding_sensors.robot.Robot` over a
+:class:`~.world.World`.
+
+**Stepping.**  The physics runs at a fixed step ``dt`` (100 Hz by default) in the
+event loop's time.  There is no background task: every call (and the
+``true_pose`` / ``odometry`` properties) first catches the simulation up to
+``loop.time()``, step by step, so contact with a wall happens at the right
+simulated time whether or not anyone is reading sensors.  ``async with
+SimulatedRobot(...) as robot:`` is supported and stops the robot on exit.
+
+**Time mode.**  ``realtime=False`` (fast) needs the virtual clock of
+:mod:`commanding_sensors.clock`; ``realtime=True`` needs an ordinary loop.  The
+first call on the wrong kind of loop raises ``RuntimeError`` saying which to use:
+run the program with ``clock.run(main(), realtime=...)`` with the same value.
+
+**Commands.**
+
+- ``GO-FRWD`` / ``GO-BKWD``: drive straight at ``speed`` (clamped to
+  ``max_linear``) until superseded; ``VELOCITY`` sets both speeds (clamped).
+  Speeds change at most at the configured accelerations.
+- ``TURN-LEFT`` / ``TURN-RIGHT``: brake the translation, rotate in place by
+  ``angle`` (as the odometry measures it, at ``turn_rate``), then **resume the
+  previous translation** (the linear speed of the last ``GO-*`` or ``VELOCITY``;
+  its angular part is not resumed).  So a robot driving forward that turns keeps
+  going forward after the turn, which is what the paper's reaction control
+  assumes.  A turn during a turn replaces the remaining angle and keeps the
+  translation to resume.  ``execute`` returns at once; the motion state is
+  ``rotating`` until the turn is done.
+- ``STOP`` (and :meth:`stop`): brake to zero at the maximum deceleration, forget
+  any turn and any translation to resume.
+- ``RESET``: zero the odometry; the motion goes on.
+
+**Contact.**  A step that would make the body's outline cross a wall is not
+taken: the body stops dead (speeds and commands zeroed, motion ``stopped``),
+the bumpers touching the wall are pressed, and a :class:`CollisionRecord` is kept
+(once per contact, not once per blocked step).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import bisect
+import math
+from collections import deque
+from types import TracebackType
+from typing import Annotated, Self
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..clock import is_virtual
+from ..commands import Command, CommandName
+from ..robot import (
+    SONAR_COUNT,
+    BumperState,
+    InfraredScan,
+    Motion,
+    Pose,
+    RobotError,
+    RobotState,
+    SonarScan,
+)
+from .geometry import FloatArray, IntArray
+from .kinematics import DriveConfig, approach, arc, wrap
+from .sensors import BumperConfig, InfraredConfig, Sensors, SonarConfig
+from .telemetry import (
+    CollisionRecord,
+    CommandRecord,
+    PlacedRecord,
+    PoseRecord,
+    Record,
+    Telemetry,
+)
+from .world import World
+
+
+class SimConfig(BaseModel):
+    """Everything about one simulated robot that is not the world."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    drive: DriveConfig = DriveConfig()
+    sonar: SonarConfig = SonarConfig()
+    infrared: InfraredConfig = InfraredConfig()
+    bumpers: BumperConfig = BumperConfig()
+    dt: Annotated[float, Field(gt=0, le=0.1)] = 0.01
+    """s, the physics step"""
+    telemetry_period: Annotated[float, Field(gt=0)] = 0.1
+    """s between two pose records"""
+
+
+class SimulatedRobot:
+    """A simulated LABMATE in ``world``; implements :class:`~commanding_sensors.Robot`.
+
+    ``seed`` seeds the one random generator behind all sensor noise: the same seed,
+    world, config and client program give the same run, record for record.
+    """
+
+    def __init__(
+        self,
+        world: World,
+        seed: int = 1,
+        realtime: bool = False,
+        config: SimConfig | None = None,
+    ) -> None:
+        self.world = world
+        self.seed = seed
+        self.realtime = realtime
+        self.config = config or SimConfig()
+        drive = self.config.drive
+        if drive.max_linear * self.config.dt >= self.config.bumpers.margin:
+            raise ValueError(
+                "bumpers.margin must exceed one step's travel (drive.max_linear * dt = "
+                f"{drive.max_linear * self.config.dt:g} m)"
+            )
+        world.check_pose(world.start, drive.length, drive.width, what="start")
+        self.sensors = Sensors(
+            world.grid, drive, self.config.sonar, self.config.infrared, self.config.bumpers
+        )
+        self.telemetry = Telemetry()
+        self._rng = np.random.default_rng(seed)
+        self._true = world.start
+        self._odo = Pose(0.0, 0.0, 0.0)
+        self._v = self._w = 0.0  # current speeds, as the controller believes them
+        self._v_cmd = self._w_cmd = 0.0  # what it is driving towards
+        self._turn_dir = 0.0  # +1 left, -1 right, 0 no turn in progress
+        self._turn_left = 0.0  # rad still to turn
+        self._resume = 0.0  # linear speed to resume after the turn
+        self._blocked = False
+        self._epoch: float | None = None
+        self._steps = 0
+        self._sample_every = max(1, round(self.config.telemetry_period / self.config.dt))
+        ring_steps = math.ceil(SONAR_COUNT * self.config.sonar.fire_interval / self.config.dt)
+        self._history: deque[tuple[float, Pose]] = deque(maxlen=ring_steps + 4)
+        self._ring = asyncio.Lock()
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    # -- the truth (for tests, figures, demos) -------------------------------------
+
+    @property
+    def true_pose(self) -> Pose:
+        """Where the robot really is (clients never see this)."""
+        self._catch_up_if_running()
+        return self._true
+
+    @property
+    def odometry(self) -> Pose:
+        """Where the robot believes it is, since the last ``RESET``."""
+        self._catch_up_if_running()
+        return self._odo
+
+    @property
+    def motion(self) -> Motion:
+        if self._turn_dir:
+            return Motion.ROTATING
+        if self._v_cmd > 0:
+            return Motion.FORWARD
+        if self._v_cmd < 0:
+            return Motion.BACKWARD
+        return Motion.ROTATING if self._w_cmd else Motion.STOPPED
+
+    @property
+    def time(self) -> float:
+        """The simulation's own time: the end of its last physics step."""
+        return (self._epoch or 0.0) + self._steps * self.config.dt
+
+    def place(self, x: float, y: float, heading: float) -> None:
+        """Put the robot at ``(x, y, heading)`` (radians), at rest.  The odometry is
+        untouched.  Raises :class:`WorldError` if the body would overlap a wall."""
+        self._catch_up_if_running()
+        pose = Pose(float(x), float(y), float(heading))
+        self.world.check_pose(pose, self.config.drive.length, self.config.drive.width)
+        self._true = pose
+        self._halt()
+        self._blocked = False
+        self._history.append((self.time, pose))
+        self._record(PlacedRecord(time=self.time, true_pose=pose))
+
+    # -- Robot ------------------------------------------------------------------------
+
+    async def __aenter__(self) -> Self:
+        self._catch_up()
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.stop()
+
+    async def execute(self, command: Command) -> None:
+        if not isinstance(command, Command):
+            raise RobotError(f"not a Command: {command!r}")
+        self._catch_up()
+        self._record(CommandRecord(time=self.time, command=command))
+        drive = self.config.drive
+        name = command.name
+        if name is CommandName.RESET:
+            self._odo = Pose(0.0, 0.0, 0.0)
+        elif name is CommandName.STOP:
+            self._halt(keep_speed=True)
+        elif name in (CommandName.GO_FRWD, CommandName.GO_BKWD):
+            assert command.speed is not None
+            speed = min(command.speed, drive.max_linear)
+            self._drive(speed if name is CommandName.GO_FRWD else -speed, 0.0)
+        elif name is CommandName.VELOCITY:
+            assert command.linear is not None and command.angular is not None
+            self._drive(
+                max(-drive.max_linear, min(drive.max_linear, command.linear)),
+                max(-drive.max_angular, min(drive.max_angular, command.angular)),
+            )
+        else:  # TURN-LEFT, TURN-RIGHT
+            assert command.angle is not None
+            if not self._turn_dir:
+                self._resume = self._v_cmd
+            self._turn_dir = 1.0 if name is CommandName.TURN_LEFT else -1.0
+            self._turn_left = math.radians(command.angle)
+            self._v_cmd = self._w_cmd = 0.0
+
+    async def stop(self) -> None:
+        self._catch_up()
+        self._record(CommandRecord(time=self.time, command=Command.stop(), via="stop"))
+        self._halt(keep_speed=True)
+
+    async def read_state(self) -> RobotState:
+        now = self._catch_up()
+        state = RobotState(
+            time=now, pose=self._odo, linear=self._v, angular=self._w, motion=self.motion
+        )
+        self._record(state)
+        return state
+
+    async def read_sonars(self) -> SonarScan:
+        """Fire the ring: sonar ``i`` fires ``i * fire_interval`` after the call, and
+        the scan returns when the ring is done.  One ring at a time."""
+        interval = self.config.sonar.fire_interval
+        async with self._ring:
+            start = self._catch_up()
+            times = [start + i * interval for i in range(SONAR_COUNT)]
+            await asyncio.sleep(SONAR_COUNT * interval)
+            end = self._catch_up()
+            poses = self._poses_at(times)
+            ranges = self.sensors.sonar_ranges(poses, self._rng)
+            scan = SonarScan(
+                time=end, ranges=tuple(ranges.tolist()), times=tuple(times), pose=self._odo
+            )
+        self._record(scan)
+        return scan
+
+    async def read_infrared(self) -> InfraredScan:
+        now = self._catch_up()
+        ranges = self.sensors.infrared_ranges(*self._true, self._rng)
+        scan = InfraredScan(time=now, ranges=tuple(ranges.tolist()))
+        self._record(scan)
+        return scan
+
+    async def read_bumpers(self) -> BumperState:
+        now = self._catch_up()
+        state = BumperState(time=now, pressed=tuple(self.sensors.bumpers(*self._true).tolist()))
+        self._record(state)
+        return state
+
+    # -- the simulation ----------------------------------------------------------------
+
+    def _record(self, record: Record) -> None:
+        self.telemetry.append(record)
+
+    def _drive(self, linear: float, angular: float) -> None:
+        self._turn_dir = 0.0
+        self._v_cmd, self._w_cmd = linear, angular
+
+    def _halt(self, keep_speed: bool = False) -> None:
+        """Command zero speed; without ``keep_speed`` also stop dead (no braking)."""
+        self._turn_dir = 0.0
+        self._resume = self._v_cmd = self._w_cmd = 0.0
+        if not keep_speed:
+            self._v = self._w = 0.0
+
+    def _check_loop(self) -> asyncio.AbstractEventLoop:
+        loop = asyncio.get_running_loop()
+        if loop is not self._loop:
+            if is_virtual(loop) == self.realtime:
+                wanted = "real-time" if self.realtime else "virtual-time (fast)"
+                raise RuntimeError(
+                    f"SimulatedRobot(realtime={self.realtime}) needs a {wanted} event loop; "
+                    f"run the program with commanding_sensors.clock.run(main(), "
+                    f"realtime={self.realtime})"
+                )
+            self._loop = loop
+        return loop
+
+    def _catch_up_if_running(self) -> None:
+        try:
+            asyncio.get_running_loop()
+        except RuntimeError:
+            return
+        self._catch_up()
+
+    def _catch_up(self) -> float:
+        """Step the physics up to the loop's time; returns that time."""
+        now = self._check_loop().time()
+        if self._epoch is None:
+            self._epoch = now
+            self._history.append((now, self._true))
+            self._sample()
+        due = math.floor((now - self._epoch) / self.config.dt + 1e-9)
+        while self._steps < due:
+            self._step()
+        return now
+
+    def _sample(self) -> None:
+        self._record(
+            PoseRecord(
+                time=self.time,
+                true_pose=self._true,
+                odometry=self._odo,
+                linear=self._v,
+                angular=self._w,
+                motion=self.motion,
+            )
+        )
+
+    def _step(self) -> None:
+        cfg = self.config
+        drive, dt = cfg.drive, cfg.dt
+        if self._turn_dir:
+            w_goal = self._turn_dir * min(
+                drive.turn_rate, math.sqrt(2 * drive.max_angular_accel * self._turn_left)
+            )
+            v_goal = 0.0
+        else:
+            v_goal, w_goal = self._v_cmd, self._w_cmd
+        v = approach(self._v, v_goal, drive.max_linear_accel * dt)
+        w = approach(self._w, w_goal, drive.max_angular_accel * dt)
+        if self._turn_dir and abs(w) * dt > self._turn_left:
+            w = math.copysign(self._turn_left / dt, w)
+        self._steps += 1
+        if v or w:
+            vt, wt = drive.true_velocities(v, w)
+            new = arc(self._true, vt, wt, dt)
+            walls = self.sensors.contact(*new)
+            if len(walls):
+                self._contact(walls)
+            else:
+                self._true = Pose(new.x, new.y, wrap(new.heading))
+                odo = arc(self._odo, v, w, dt)
+                self._odo = Pose(odo.x, odo.y, wrap(odo.heading))
+                self._v, self._w = v, w
+                self._blocked = False
+                if self._turn_dir and self._turn_dir * w > 0:
+                    self._turn_left -= abs(w) * dt
+                    if self._turn_left <= 1e-9:  # done: the wheels stop turning here
+                        self._turn_dir = 0.0
+                        self._w = 0.0
+                        self._v_cmd, self._w_cmd = self._resume, 0.0
+        else:
+            self._v = self._w = 0.0
+        self._history.append((self.time, self._true))
+        if self._steps % self._sample_every == 0:
+            self._sample()
+
+    def _contact(self, walls: IntArray) -> None:
+        self._halt()
+        if not self._blocked:
+            labels = self.world.segments.labels
+            pressed = tuple(self.sensors.bumpers(*self._true).tolist())
+            self._record(
+                CollisionRecord(
+                    time=self.time,
+                    true_pose=self._true,
+                    odometry=self._odo,
+                    walls=tuple(sorted({labels[i] for i in walls})),
+                    pressed=pressed,
+                )
+            )
+        self._blocked = True
+
+    def _poses_at(self, times: list[float]) -> FloatArray:
+        """The true pose at each time (the last step at or before it)."""
+        stamps = [t for t, _ in self._history]
+        poses = [p for _, p in self._history]
+        out = [poses[max(0, bisect.bisect_right(stamps, t + 1e-9) - 1)] for t in times]
+        return np.array(out, dtype=np.float64)
