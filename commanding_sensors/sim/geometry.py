@@ -25,6 +25,12 @@ IntArray = NDArray[np.intp]
 
 _PARALLEL = 1e-12
 """Below this |cross(d, e)| a ray and a segment count as parallel (no crossing)."""
+_TINY = 1e-280
+_PENALTY = 1e300
+_MISS = 1e200
+_ONE_PASS = 64
+"""Up to this many candidate segments, :func:`cast_banded` casts in one pass."""
+"""Ray parameters this large are not crossings (parallel pairs, penalised ones)."""
 
 
 @dataclass(frozen=True)
@@ -125,44 +131,114 @@ def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> Float
     return np.asarray(np.hypot(closest[:, 0] - p[0], closest[:, 1] - p[1]))
 
 
-def cast(
-    origins: FloatArray, dirs: FloatArray, tmax: FloatArray, cand: Candidates
-) -> tuple[FloatArray, IntArray]:
+@dataclass(frozen=True)
+class Rays:
+    """Rays in the homogeneous layout :func:`cast` works on: ``o1 = [ox, oy, 1]``,
+    ``d = [dx, dy]``, ``dperp = [dy, -dx, cross(d, o)]``, and ``tmax``."""
+
+    o1: FloatArray
+    d: FloatArray
+    dperp: FloatArray
+    tmax: FloatArray
+
+    @classmethod
+    def of(cls, origins: FloatArray, dirs: FloatArray, tmax: FloatArray) -> Rays:
+        count = len(origins)
+        o1 = np.empty((count, 3))
+        o1[:, :2] = origins
+        o1[:, 2] = 1.0
+        dperp = np.empty((count, 3))
+        dperp[:, 0] = dirs[:, 1]
+        dperp[:, 1] = -dirs[:, 0]
+        dperp[:, 2] = dirs[:, 0] * origins[:, 1] - dirs[:, 1] * origins[:, 0]
+        return cls(o1, np.ascontiguousarray(dirs, dtype=np.float64), dperp, tmax)
+
+    def __len__(self) -> int:
+        return len(self.tmax)
+
+    def subset(self, index: IntArray) -> Rays:
+        return Rays(self.o1[index], self.d[index], self.dperp[index], self.tmax[index])
+
+
+def pose_matrices(poses: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """For robot poses ``(P, 3)``: matrices ``A (P,3,3)``, ``Rt (P,2,2)``,
+    ``B (P,3,3)`` that carry robot-frame rays to the world frame by right
+    multiplication: ``o1 @ A``, ``d @ Rt``, ``dperp @ B``."""
+    x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
+    c, s = np.cos(th), np.sin(th)
+    count = len(poses)
+    a = np.zeros((count, 3, 3))
+    a[:, 0, 0] = c
+    a[:, 0, 1] = s
+    a[:, 1, 0] = -s
+    a[:, 1, 1] = c
+    b = a.copy()
+    a[:, 2, 0] = x
+    a[:, 2, 1] = y
+    a[:, 2, 2] = 1.0
+    b[:, 0, 2] = -(c * x + s * y)
+    b[:, 1, 2] = s * x - c * y
+    b[:, 2, 2] = 1.0
+    return a, np.ascontiguousarray(a[:, :2, :2]), b
+
+
+def cast(rays: Rays, cand: Candidates) -> tuple[FloatArray, IntArray]:
     """Nearest crossing of each ray with the candidate segments.
 
     Returns ``(t, hit)``: ``t[r]`` is the ray parameter of the nearest crossing
-    (``inf`` when none within ``tmax[r]``) and ``hit[r]`` the position of the
-    crossed segment within ``cand`` (meaningless where ``t`` is ``inf``).
+    (``inf`` when none within ``tmax[r]``) and ``hit[r]`` the world index of the
+    crossed segment (meaningless where ``t`` is ``inf``).
+
+    The hot path avoids masked assignment and ``np.where`` (both slow on large
+    boolean masks): a crossing outside the segment or behind the ray is pushed out
+    of the minimum by adding a huge penalty.  An exactly parallel pair gets a tiny
+    denominator instead of zero, so its parameters are huge and never win.
     """
-    count = len(origins)
+    count = len(rays)
     if len(cand) == 0:
         return np.full(count, np.inf), np.zeros(count, dtype=np.intp)
-    o1 = np.empty((count, 3))
-    o1[:, :2] = origins
-    o1[:, 2] = 1.0
-    denom = dirs @ cand.n  # cross(d, e)
-    num_t = o1 @ cand.na  # cross(a - o, e)
-    dperp = np.empty((count, 3))
-    dperp[:, 0] = dirs[:, 1]
-    dperp[:, 1] = -dirs[:, 0]
-    dperp[:, 2] = dirs[:, 0] * origins[:, 1] - dirs[:, 1] * origins[:, 0]
-    num_u = dperp @ cand.a1  # cross(a - o, d)
-    sign = np.sign(denom)
-    num_t *= sign
-    num_u *= sign
-    np.abs(denom, out=denom)
-    valid = (denom > _PARALLEL) & (num_u >= 0.0) & (num_u <= denom) & (num_t >= 0.0)
-    valid &= num_t <= tmax[:, None] * denom
-    t = np.divide(num_t, denom, out=np.full_like(num_t, np.inf), where=valid)
+    denom = rays.d @ cand.n  # cross(d, e)
+    denom += _TINY  # changes no nonzero value; makes an exact zero tiny
+    t = rays.o1 @ cand.na  # cross(a - o, e)
+    t /= denom
+    u = rays.dperp @ cand.a1  # cross(a - o, d)
+    u /= denom
+    outside = (t < 0.0) | (u < 0.0) | (u > 1.0)
+    t += outside * _PENALTY
     hit = np.argmin(t, axis=1)
-    return t[np.arange(count), hit], hit
+    best = t[np.arange(count), hit]
+    best[(best > rays.tmax) | (best >= _MISS)] = np.inf
+    return best, cand.index[hit]
 
 
-def incidence_cos(dirs: FloatArray, hit: IntArray, cand: Candidates) -> FloatArray:
-    """``|cos|`` of the angle between each unit ray and the normal of the segment it hit."""
-    if len(cand) == 0:
+def cast_banded(
+    rays: Rays, near: Candidates, far: Candidates, settled: float
+) -> tuple[FloatArray, IntArray]:
+    """:func:`cast` in two passes: every ray against the ``near`` segments, then only
+    the rays that found nothing closer than ``settled`` against the ``far`` ones.
+
+    Correct when every segment missing from ``near`` is farther than ``settled``
+    from every ray origin (the caller picks ``settled`` so): a crossing found at
+    ``t <= settled`` cannot be beaten by such a segment.  When ``far`` is small
+    one pass against it is cheaper, and that is what happens.
+    """
+    if len(far) <= _ONE_PASS:
+        return cast(rays, far)
+    t, hit = cast(rays, near)
+    open_rays = np.flatnonzero(t > settled)
+    if len(open_rays):
+        t2, hit2 = cast(rays.subset(open_rays), far)
+        t[open_rays] = t2
+        hit[open_rays] = hit2
+    return t, hit
+
+
+def incidence_cos(dirs: FloatArray, hit: IntArray, segments: Segments) -> FloatArray:
+    """``|cos|`` of the angle between each unit ray and the normal of the segment it
+    hit (``hit``: world indices, as :func:`cast` returns them)."""
+    if len(segments) == 0:
         return np.ones(len(dirs))
-    normals = cand.normals[hit]
+    normals = segments.normals[hit]
     return np.asarray(np.abs(dirs[:, 0] * normals[:, 0] + dirs[:, 1] * normals[:, 1]))
 
 
@@ -189,14 +265,10 @@ def polygon_overlaps(corners: FloatArray, segments: Segments) -> IntArray:
         return np.zeros(0, dtype=np.intp)
     edges = np.roll(corners, -1, axis=0) - corners
     cand = Candidates.of(segments, np.arange(len(segments), dtype=np.intp))
-    o1 = np.hstack([corners, np.ones((len(corners), 1))])
-    denom = edges @ cand.n
-    num_t = o1 @ cand.na
-    dperp = np.stack(
-        [edges[:, 1], -edges[:, 0], edges[:, 0] * corners[:, 1] - edges[:, 1] * corners[:, 0]],
-        axis=1,
-    )
-    num_u = dperp @ cand.a1
+    rays = Rays.of(corners, edges, np.ones(len(corners)))
+    denom = rays.d @ cand.n
+    num_t = rays.o1 @ cand.na
+    num_u = rays.dperp @ cand.a1
     sign = np.sign(denom)
     num_t, num_u, denom = num_t * sign, num_u * sign, np.abs(denom)
     crossing = (denom > _PARALLEL) & (num_u >= 0) & (num_u <= denom) & (num_t >= 0)

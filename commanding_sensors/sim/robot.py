@@ -321,6 +321,10 @@ class SimulatedRobot:
             )
         )
 
+    def step(self) -> None:
+        """One physics step, outside the event loop's clock (benchmarks, tests)."""
+        self._step()
+
     def _step(self) -> None:
         cfg = self.config
         drive, dt = cfg.drive, cfg.dt

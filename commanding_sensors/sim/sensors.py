@@ -26,7 +26,17 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..robot import INFRARED_COUNT, SONAR_COUNT, sonar_angles
-from .geometry import Candidates, FloatArray, SegmentGrid, cast, incidence_cos, rectangle, rotate
+from .geometry import (
+    Candidates,
+    FloatArray,
+    Rays,
+    SegmentGrid,
+    cast,
+    cast_banded,
+    incidence_cos,
+    pose_matrices,
+    rectangle,
+)
 from .kinematics import DriveConfig
 
 _CONFIG = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
@@ -34,6 +44,13 @@ Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 
 BUMPER_COUNT = 8
+
+_RING_TRAVEL = 0.5
+"""m: how far the body may move while the ring fires (the scan culls segments
+around the pose of sonar 0; sonar 23 fires up to this far away)."""
+_NEAR_BAND = 4.0
+"""m: the sonar ring is cast first against segments this close, then only the rays
+that found nothing against the rest (see :func:`geometry.cast_banded`)."""
 
 
 class SonarConfig(BaseModel):
@@ -113,9 +130,15 @@ class Sensors:
         self._sonar_n = len(spread)
         self._sonar_angles = (bearings[:, None] + spread[None, :]).ravel()
         ring = sonar.ring_radius * np.stack([np.cos(bearings), np.sin(bearings)], axis=1)
-        self._sonar_origins = np.repeat(ring, self._sonar_n, axis=0)
-        self._sonar_tmax = np.full(len(self._sonar_angles), sonar.max_range * 1.05)
-        self._sonar_reach = sonar.max_range * 1.05 + sonar.ring_radius + 0.5
+        angles = self._sonar_angles
+        self._sonar_rays = _local_rays(
+            np.repeat(ring, self._sonar_n, axis=0),
+            np.stack([np.cos(angles), np.sin(angles)], axis=1),
+            np.full(len(angles), sonar.max_range * 1.05),
+            groups=SONAR_COUNT,
+        )
+        self._sonar_reach = sonar.max_range * 1.05 + sonar.ring_radius + _RING_TRAVEL
+        self._sonar_settled = _NEAR_BAND - sonar.ring_radius - _RING_TRAVEL
         self._cos_critical = math.cos(math.radians(sonar.critical_angle_deg))
         # Infrared rays: from the body edge.
         ir_bearings = np.radians(np.array(infrared.bearings_deg))
@@ -124,17 +147,19 @@ class Sensors:
         self._ir_count = len(ir_bearings)
         self._ir_angles = (ir_bearings[:, None] + ir_spread[None, :]).ravel()
         edge = np.array([_edge_point(b, drive.length, drive.width) for b in ir_bearings])
-        self._ir_origins = np.repeat(edge.reshape(-1, 2), self._ir_n, axis=0)
-        self._ir_tmax = np.full(len(self._ir_angles), infrared.max_range * 1.05)
+        angles = self._ir_angles
+        self._ir_rays = _local_rays(
+            np.repeat(edge.reshape(-1, 2), self._ir_n, axis=0),
+            np.stack([np.cos(angles), np.sin(angles)], axis=1),
+            np.full(len(angles), infrared.max_range * 1.05),
+        )
         self._ir_reach = float(np.hypot(drive.length, drive.width)) / 2 + infrared.max_range + 0.1
         # The body: four edges, and the bumper probes.
-        self._corners = rectangle(drive.length, drive.width)
-        self._edges = np.roll(self._corners, -1, axis=0) - self._corners
+        corners = rectangle(drive.length, drive.width)
+        self._edges = _local_rays(corners, np.roll(corners, -1, axis=0) - corners, np.ones(4))
         self._body_reach = float(np.hypot(drive.length, drive.width)) / 2 + 0.1
-        self._edge_tmax = np.ones(4)
         origins, dirs = self._bumper_probes(drive.length, drive.width)
-        self._probe_origins, self._probe_dirs = origins, dirs
-        self._probe_tmax = np.full(len(origins), bumpers.margin)
+        self._probes = _local_rays(origins, dirs, np.full(len(origins), bumpers.margin))
         self._probes_per_bumper = len(origins) // BUMPER_COUNT
 
     @staticmethod
@@ -168,18 +193,13 @@ class Sensors:
         """The ring's 24 readings; ``poses[k]`` is the true pose when sonar ``k``
         fired (``(24, 3)``), ``rng`` draws the noise (``None``: no noise)."""
         n = self._sonar_n
-        x = np.repeat(poses[:, 0], n)
-        y = np.repeat(poses[:, 1], n)
-        th = np.repeat(poses[:, 2], n)
-        c, s = np.cos(th), np.sin(th)
-        ox, oy = self._sonar_origins[:, 0], self._sonar_origins[:, 1]
-        origins = np.stack([x + c * ox - s * oy, y + s * ox + c * oy], axis=1)
-        angles = th + self._sonar_angles
-        dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        cand = self.grid.near(float(poses[0, 0]), float(poses[0, 1]), self._sonar_reach)
-        t, hit = cast(origins, dirs, self._sonar_tmax, cand)
+        rays = _to_world(self._sonar_rays, poses)
+        x0, y0 = float(poses[0, 0]), float(poses[0, 1])
+        near = self.grid.near(x0, y0, _NEAR_BAND)
+        far = self.grid.near(x0, y0, self._sonar_reach)
+        t, hit = cast_banded(rays, near, far, self._sonar_settled)
         if self.sonar.specular:
-            t[incidence_cos(dirs, hit, cand) < self._cos_critical] = np.inf
+            t[incidence_cos(rays.d, hit, self.grid.segments) < self._cos_critical] = np.inf
         ranges = t.reshape(SONAR_COUNT, n).min(axis=1)
         if rng is not None:
             draws = rng.standard_normal(SONAR_COUNT)
@@ -194,11 +214,8 @@ class Sensors:
     def infrared_ranges(
         self, x: float, y: float, heading: float, rng: np.random.Generator | None
     ) -> FloatArray:
-        origins = rotate(self._ir_origins, x, y, heading)
-        angles = heading + self._ir_angles
-        dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        cand = self.grid.near(x, y, self._ir_reach)
-        t, _ = cast(origins, dirs, self._ir_tmax, cand)
+        rays = _at_pose(self._ir_rays, x, y, heading)
+        t, _ = cast(rays, self.grid.near(x, y, self._ir_reach))
         ranges = t.reshape(self._ir_count, self._ir_n).min(axis=1)
         if rng is not None:
             draws = rng.standard_normal(self._ir_count)
@@ -218,18 +235,45 @@ class Sensors:
         cand = self._near_body(x, y)
         if len(cand) == 0:
             return np.zeros(0, dtype=np.intp)
-        corners = rotate(self._corners, x, y, heading)
-        c, s = math.cos(heading), math.sin(heading)
-        edges = np.empty_like(self._edges)
-        edges[:, 0] = c * self._edges[:, 0] - s * self._edges[:, 1]
-        edges[:, 1] = s * self._edges[:, 0] + c * self._edges[:, 1]
-        t, hit = cast(corners, edges, self._edge_tmax, cand)
-        return np.asarray(cand.index[hit[np.isfinite(t)]])
+        t, hit = cast(_at_pose(self._edges, x, y, heading), cand)
+        return np.asarray(hit[np.isfinite(t)])
 
     def bumpers(self, x: float, y: float, heading: float) -> NDArray[np.bool_]:
         """Which of the eight bumpers touch a wall at this pose."""
         cand = self.grid.near(x, y, self._body_reach + self.bumper.margin)
-        origins = rotate(self._probe_origins, x, y, heading)
-        dirs = rotate(self._probe_dirs, 0.0, 0.0, heading)
-        t, _ = cast(origins, dirs, self._probe_tmax, cand)
+        t, _ = cast(_at_pose(self._probes, x, y, heading), cand)
         return np.asarray(np.isfinite(t).reshape(BUMPER_COUNT, self._probes_per_bumper).any(axis=1))
+
+
+def _local_rays(origins: FloatArray, dirs: FloatArray, tmax: FloatArray, groups: int = 1) -> Rays:
+    """Robot-frame rays, shaped ``(groups, rays per group, k)`` for :func:`_to_world`."""
+    rays = Rays.of(origins, dirs, tmax)
+    per = len(rays) // groups
+    return Rays(
+        rays.o1.reshape(groups, per, 3),
+        rays.d.reshape(groups, per, 2),
+        rays.dperp.reshape(groups, per, 3),
+        tmax,
+    )
+
+
+def _to_world(local: Rays, poses: FloatArray) -> Rays:
+    """Robot-frame rays (``groups`` of them) to the world, group ``g`` at ``poses[g]``:
+    three batched matrix products."""
+    a, rt, b = pose_matrices(poses)
+    count = len(local.tmax)
+    return Rays(
+        np.matmul(local.o1, a).reshape(count, 3),
+        np.matmul(local.d, rt).reshape(count, 2),
+        np.matmul(local.dperp, b).reshape(count, 3),
+        local.tmax,
+    )
+
+
+def _at_pose(local: Rays, x: float, y: float, heading: float) -> Rays:
+    """:func:`_to_world` for one pose, with the matrices built from Python floats
+    (cheaper than numpy for a single 3 x 3)."""
+    c, s = math.cos(heading), math.sin(heading)
+    a = np.array([[c, s, 0.0], [-s, c, 0.0], [x, y, 1.0]])
+    b = np.array([[c, s, -(c * x + s * y)], [-s, c, s * x - c * y], [0.0, 0.0, 1.0]])
+    return Rays(local.o1[0] @ a, local.d[0] @ a[:2, :2], local.dperp[0] @ b, local.tmax)
