@@ -1,25 +1,41 @@
 """The serial link: a LABMATE-style wire protocol (``docs/protocol.md``), a sans-I/O
-codec for it, an asyncio driver and an emulator on a pseudo-terminal.
+codec for it, an asyncio driver, an emulator on a pseudo-terminal and a
+fault-injecting relay.
 
 Layers, each usable alone: :mod:`.framing` (bytes and frames), :mod:`.messages`
-(what frames mean), :mod:`.codec` (both together, still without I/O).
+(what frames mean), :mod:`.codec` (both together, still without I/O), then the
+asyncio shells: :mod:`.driver` (:class:`SerialRobot`), :mod:`.emulator`
+(:func:`serve`), :mod:`.relay` (:class:`FaultyRelay`), over :mod:`.link`.
 """
 
 from .codec import Codec, Malformed, Received
+from .driver import LinkState, LinkStats, SerialRobot
+from .emulator import Emulator, Served, serve
 from .framing import Frame, FrameDecoder, FramingStats, crc16, encode_frame
+from .link import PseudoTerminal
 from .messages import LABMATE, LabmateMessages, MessageSet, ProtocolError
+from .relay import Faults, FaultyRelay
 
 __all__ = [
     "LABMATE",
     "Codec",
+    "Emulator",
+    "Faults",
+    "FaultyRelay",
     "Frame",
     "FrameDecoder",
     "FramingStats",
     "LabmateMessages",
+    "LinkState",
+    "LinkStats",
     "Malformed",
     "MessageSet",
     "ProtocolError",
+    "PseudoTerminal",
     "Received",
+    "SerialRobot",
+    "Served",
     "crc16",
     "encode_frame",
+    "serve",
 ]

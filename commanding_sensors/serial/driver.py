@@ -1,0 +1,393 @@
+"""The driver: a :class:`~commanding_sensors.Robot` over a serial port.
+
+``async with SerialRobot("/dev/ttyUSB0") as robot:`` opens the port, says
+``HELLO`` and returns once the robot has answered; leaving the block stops the
+robot (if the link is up), ends the driver's task and closes the port.
+
+It is a thin asyncio shell around a :class:`~.codec.Codec`: received bytes go
+through the codec on the event loop's callback, and each reply completes the
+request with the same sequence number.  One owned task (the *link keeper*) opens
+the port, says ``HELLO``, sends ``PING`` when idle, and after a link loss reopens
+and re-handshakes with exponential backoff.  See ``docs/protocol.md`` for the
+timeouts, retries and what a link loss means for a command.
+
+Reading times are this loop's clock at the moment the reply arrived minus the age
+the robot sent (the wire's own transit time is not subtracted).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import random
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import StrEnum
+from types import TracebackType
+from typing import Any, Self, TypeVar
+
+from ..commands import Command
+from ..robot import BumperState, InfraredScan, RobotError, RobotState, SonarScan
+from .codec import Codec, Malformed
+from .framing import MAX_PAYLOAD, OVERHEAD, SEQ_MODULO
+from .link import Link, open_link
+from .messages import (
+    LABMATE,
+    VERSION,
+    Ack,
+    Bumpers,
+    Error,
+    ErrorCode,
+    Execute,
+    Hello,
+    Infrared,
+    MessageSet,
+    Ping,
+    Read,
+    Reading,
+    Reply,
+    Request,
+    Sonars,
+    Status,
+    Welcome,
+)
+
+log = logging.getLogger(__name__)
+
+BITS_PER_BYTE = 10
+"""8N1: a start bit, 8 data bits, a stop bit."""
+LONGEST_FRAME = MAX_PAYLOAD + OVERHEAD
+
+
+class LinkState(StrEnum):
+    CONNECTING = "connecting"
+    """Opening the port or waiting for the answer to ``HELLO``."""
+    UP = "up"
+    DOWN = "down"
+    """The port failed, the robot stopped answering, or it was restarted."""
+    CLOSED = "closed"
+
+
+@dataclass
+class LinkStats:
+    """Counted since the driver was made."""
+
+    frames_sent: int = 0
+    """Frames written, retries included."""
+    frames_received: int = 0
+    """Intact frames received."""
+    checksum_errors: int = 0
+    header_errors: int = 0
+    oversized: int = 0
+    malformed: int = 0
+    """Intact frames whose payload the message set refused."""
+    stale: int = 0
+    """Replies to no pending request (a late copy, after its request was answered)."""
+    timeouts: int = 0
+    """Attempts that got no reply in time."""
+    retries: int = 0
+    failures: int = 0
+    """Requests given up on after every attempt."""
+    reconnects: int = 0
+    """Times the link came back up after being down."""
+    link_losses: int = 0
+
+
+_R = TypeVar("_R", bound=Reply)
+_Pending = asyncio.Future[tuple[Reply, float]]
+
+
+class SerialRobot:
+    """Implements :class:`~commanding_sensors.Robot` over the serial protocol.
+
+    ``url``: a pyserial URL or device path (``/dev/ttyUSB0``, ``socket://host:port``;
+    not ``loop://``, which has no file descriptor for asyncio to watch).
+    ``timeout``: seconds the robot has to answer one attempt, on top of the frames'
+    wire time at ``baudrate``.  ``retries``: further attempts before giving up.
+    ``keepalive``: seconds of idleness before a ``PING`` (``None``: never; the
+    robot's watchdog then stops a robot left moving).  ``backoff``: first and
+    longest wait between reconnection attempts.  ``connect_timeout``: how long
+    entering the ``async with`` waits for the first ``HELLO`` to be answered.
+    ``on_link`` is called with each new :class:`LinkState`.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        baudrate: int = 9600,
+        *,
+        timeout: float = 0.3,
+        retries: int = 2,
+        keepalive: float | None = 0.5,
+        backoff: tuple[float, float] = (0.1, 5.0),
+        connect_timeout: float = 5.0,
+        on_link: Callable[[LinkState], None] | None = None,
+        messages: MessageSet = LABMATE,
+        **serial_options: Any,
+    ) -> None:
+        if url.startswith("loop://"):
+            raise ValueError("loop:// cannot work with asyncio: it has no file descriptor")
+        self.url = url
+        self.baudrate = baudrate
+        self.timeout = timeout
+        self.retries = retries
+        self.keepalive = keepalive
+        self.backoff = backoff
+        self.connect_timeout = connect_timeout
+        self.on_link = on_link
+        self.serial_options = serial_options
+        self.codec = Codec(messages)
+        self.welcome: Welcome | None = None
+        """The robot's answer to the last ``HELLO``."""
+        self.link = LinkState.CLOSED
+        self._stats = LinkStats()
+        self._seq = random.randrange(SEQ_MODULO)  # unlike the last driver's numbers
+        self._pending: dict[int, _Pending] = {}
+        self._port: Link | None = None
+        self._changed = asyncio.Event()
+        self._last_sent = 0.0
+        self._keeper: asyncio.Task[None] | None = None
+        self._why = "not opened yet"
+
+    # ---- the link ---------------------------------------------------------------
+
+    @property
+    def stats(self) -> LinkStats:
+        s = self.codec.stats
+        self._stats.checksum_errors = s.checksum_errors
+        self._stats.header_errors = s.header_errors
+        self._stats.oversized = s.oversized
+        self._stats.malformed = self.codec.malformed
+        return self._stats
+
+    def attempt_timeout(self, request_bytes: int = OVERHEAD) -> float:
+        """Seconds one attempt waits: ``timeout`` plus the wire time of the request
+        and of the longest reply at ``baudrate``."""
+        return self.timeout + (request_bytes + LONGEST_FRAME) * BITS_PER_BYTE / self.baudrate
+
+    async def wait_for(self, state: LinkState = LinkState.UP) -> None:
+        """Return once the link is in ``state`` (bound it with ``asyncio.timeout``)."""
+        while self.link is not state:
+            await self._changed.wait()
+
+    def _set_link(self, state: LinkState, why: str = "") -> None:
+        if state is self.link:
+            return
+        if state is LinkState.DOWN and self.link is LinkState.UP:
+            self._stats.link_losses += 1
+        self.link = state
+        self._why = why
+        log.log(
+            logging.WARNING if state is LinkState.DOWN else logging.INFO,
+            "serial %s: link %s%s",
+            self.url,
+            state,
+            f" ({why})" if why else "",
+        )
+        self._changed.set()
+        self._changed = asyncio.Event()
+        if self.on_link is not None:
+            self.on_link(state)
+
+    def _link_down(self, why: str) -> None:
+        if self.link in (LinkState.UP, LinkState.CONNECTING):
+            self._set_link(LinkState.DOWN, why)
+
+    def _on_data(self, data: bytes) -> None:
+        now = asyncio.get_running_loop().time()
+        for received in self.codec.feed(data):
+            self._stats.frames_received += 1
+            future = self._pending.get(received.seq)
+            if isinstance(received.message, Malformed):
+                continue  # counted by the codec; the attempt times out and retries
+            if future is None or future.done():
+                self._stats.stale += 1
+                continue
+            future.set_result((received.message, now))  # type: ignore[arg-type]
+
+    def _on_lost(self, exc: Exception | None) -> None:
+        self._port = None
+        why = f"port lost: {exc}" if exc else "port closed"
+        self._fail_pending(why)
+        self._link_down(why)
+
+    def _fail_pending(self, why: str) -> None:
+        for future in self._pending.values():
+            if not future.done():
+                future.set_exception(RobotError(f"link lost before a reply ({why})"))
+
+    async def _keep_link(self) -> None:
+        """The link keeper: (re)open, handshake, keep alive; back off after failures."""
+        wait = self.backoff[0]
+        first = True
+        while True:
+            self._set_link(LinkState.CONNECTING, "opening" if self._port is None else "hello")
+            if await self._connect():
+                if not first:
+                    self._stats.reconnects += 1
+                first = False
+                wait = self.backoff[0]
+                self._set_link(LinkState.UP)
+                await self._while_up()
+            await asyncio.sleep(wait)
+            wait = min(wait * 2, self.backoff[1])
+
+    async def _connect(self) -> bool:
+        if self._port is None:
+            try:
+                self._port = await open_link(
+                    self.url,
+                    self._on_data,
+                    self._on_lost,
+                    baudrate=self.baudrate,
+                    **self.serial_options,
+                )
+            except OSError as exc:
+                self._set_link(LinkState.DOWN, f"cannot open: {exc}")
+                return False
+        try:
+            self.welcome, _ = await self._exchange(Hello(VERSION), Welcome)
+        except RobotError as exc:
+            self._link_down(f"no answer to HELLO: {exc}")
+            return False
+        return True
+
+    async def _while_up(self) -> None:
+        loop = asyncio.get_running_loop()
+        while self.link is LinkState.UP:
+            changed = self._changed
+            if self.keepalive is None:
+                await changed.wait()
+                continue
+            idle = loop.time() - self._last_sent
+            if idle < self.keepalive:
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(self.keepalive - idle):
+                        await changed.wait()
+                continue
+            with contextlib.suppress(RobotError):
+                await self._request(Ping(), Ack)
+
+    # ---- requests ---------------------------------------------------------------
+
+    async def _request(self, message: Request, expect: type[_R]) -> tuple[_R, float]:
+        """Send ``message`` while the link is up; its reply and when it arrived."""
+        if self.link is not LinkState.UP:
+            raise RobotError(f"serial link {self.link} ({self._why}): {_name(message)} not sent")
+        return await self._exchange(message, expect)
+
+    async def _exchange(self, message: Request, expect: type[_R]) -> tuple[_R, float]:
+        port = self._port
+        if port is None:
+            raise RobotError(f"serial port not open: {_name(message)} not sent")
+        seq = self._seq
+        self._seq = (seq + 1) % SEQ_MODULO
+        frame = self.codec.encode(seq, message)
+        future: _Pending = asyncio.get_running_loop().create_future()
+        self._pending[seq] = future
+        wait = self.attempt_timeout(len(frame))
+        try:
+            for attempt in range(1 + self.retries):
+                if attempt:
+                    self._stats.retries += 1
+                if self._port is not port:
+                    raise RobotError(f"serial port lost: {_name(message)} not acknowledged")
+                port.write(frame)
+                self._stats.frames_sent += 1
+                self._last_sent = asyncio.get_running_loop().time()
+                done, _ = await asyncio.wait({future}, timeout=wait)
+                if done:
+                    break
+                self._stats.timeouts += 1
+            else:
+                self._stats.failures += 1
+                self._link_down(f"no reply to {_name(message)}")
+                raise RobotError(
+                    f"{_name(message)} not acknowledged after {1 + self.retries} attempts"
+                )
+            reply, at = future.result()
+        finally:
+            del self._pending[seq]
+        if isinstance(reply, Error):
+            if reply.code is ErrorCode.NOT_CONNECTED:
+                self._link_down("the robot's controller restarted")
+            raise RobotError(f"robot refused {_name(message)}: {reply.code.name} {reply.text}")
+        if not isinstance(reply, expect):
+            raise RobotError(f"{_name(message)} answered with {type(reply).__name__}")
+        return reply, at
+
+    # ---- Robot --------------------------------------------------------------------
+
+    async def execute(self, command: Command) -> None:
+        await self._request(Execute(command), Ack)
+
+    async def stop(self) -> None:
+        await self._request(Execute(Command.stop()), Ack)
+
+    async def read_state(self) -> RobotState:
+        s, at = await self._request(Read(Reading.STATUS), Status)
+        return RobotState(
+            time=at - s.age, pose=s.pose, linear=s.linear, angular=s.angular, motion=s.motion
+        )
+
+    async def read_sonars(self) -> SonarScan:
+        s, at = await self._request(Read(Reading.SONARS), Sonars)
+        times = tuple(at - age for age in s.ages)
+        return SonarScan(time=at - s.age, ranges=s.ranges, times=times, pose=s.pose)
+
+    async def read_infrared(self) -> InfraredScan:
+        s, at = await self._request(Read(Reading.INFRARED), Infrared)
+        return InfraredScan(time=at - s.age, ranges=s.ranges)
+
+    async def read_bumpers(self) -> BumperState:
+        s, at = await self._request(Read(Reading.BUMPERS), Bumpers)
+        return BumperState(time=at - s.age, pressed=s.pressed)
+
+    # ---- lifetime -----------------------------------------------------------------
+
+    async def __aenter__(self) -> Self:
+        self._keeper = asyncio.get_running_loop().create_task(self._keep_link())
+        try:
+            async with asyncio.timeout(self.connect_timeout):
+                await self.wait_for(LinkState.UP)
+        except TimeoutError:
+            why = self._why
+            await self.aclose()
+            raise RobotError(
+                f"serial {self.url}: no link in {self.connect_timeout:g} s ({why})"
+            ) from None
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.aclose()
+
+    async def aclose(self) -> None:
+        """Stop the robot if the link is up, end the link keeper, close the port."""
+        if self.link is LinkState.UP:
+            with contextlib.suppress(RobotError):
+                await self.stop()
+        if self._keeper is not None:
+            self._keeper.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._keeper
+            self._keeper = None
+        port, self._port = self._port, None
+        if port is not None:
+            port.close()
+        self._fail_pending("driver closed")
+        self._set_link(LinkState.CLOSED, "closed")
+
+
+def _name(message: Request) -> str:
+    match message:
+        case Execute(command):
+            return str(command.name)
+        case Read(what):
+            return f"READ-{what.upper()}"
+    return type(message).__name__.upper()

@@ -1,0 +1,246 @@
+"""A fault-injecting relay: a "cable" between a port and a new pseudo-terminal
+that corrupts, drops, delays or cuts bytes at given rates, seeded.
+
+::
+
+    driver <-> relay.path (a new pty) <-> relay <-> upstream port <-> emulator
+
+Each direction draws from its own random generator, seeded from ``seed``, and
+makes the same number of draws for every byte, so *which* bytes are hit depends
+only on the seed and the byte's position in its direction, not on timing.
+
+Rates are per byte.  ``corrupt``: xor the byte with a random non-zero value.
+``drop``: lose it.  ``delay``: hold it and everything behind it in its direction
+for ``delay_time`` seconds (order is kept).  ``cut``: lose it and every byte in
+both directions for ``cut_time`` seconds.  :meth:`FaultyRelay.cut` and
+:meth:`~FaultyRelay.restore` cut the line by hand.
+
+``python -m commanding_sensors.serial.relay UPSTREAM --corrupt 0.01`` runs one and
+prints the new port's path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import random
+import signal
+import sys
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Annotated, Self
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from .link import Link, PseudoTerminal, open_link
+
+log = logging.getLogger(__name__)
+
+Rate = Annotated[float, Field(ge=0.0, le=1.0)]
+
+
+class Faults(BaseModel):
+    """Per-byte fault rates and the durations of delays and cuts (seconds)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    corrupt: Rate = 0.0
+    drop: Rate = 0.0
+    delay: Rate = 0.0
+    delay_time: Annotated[float, Field(ge=0.0)] = 0.2
+    cut: Rate = 0.0
+    cut_time: Annotated[float, Field(ge=0.0)] = 0.5
+
+
+@dataclass
+class DirectionStats:
+    forwarded: int = 0
+    corrupted: int = 0
+    dropped: int = 0
+    delayed: int = 0
+    cut: int = 0
+
+
+@dataclass
+class RelayStats:
+    to_upstream: DirectionStats = field(default_factory=DirectionStats)
+    to_downstream: DirectionStats = field(default_factory=DirectionStats)
+
+
+class _Direction:
+    def __init__(self, relay: FaultyRelay, rng: random.Random, stats: DirectionStats) -> None:
+        self.relay = relay
+        self.rng = rng
+        self.stats = stats
+        self.out: Link | None = None
+        self._held = bytearray()
+        self._until = 0.0
+        self._release: asyncio.TimerHandle | None = None
+
+    def push(self, data: bytes) -> None:
+        relay, rng, stats = self.relay, self.rng, self.stats
+        f = relay.faults
+        loop = asyncio.get_running_loop()
+        now = loop.time()
+        kept = bytearray()
+        for byte in data:
+            r_cut, r_drop, r_corrupt, r_delay = (
+                rng.random(),
+                rng.random(),
+                rng.random(),
+                rng.random(),
+            )
+            mask = rng.randrange(1, 256)
+            if relay.is_cut(now) or r_cut < f.cut:
+                if not relay.is_cut(now):
+                    relay.cut(f.cut_time)
+                stats.cut += 1
+                continue
+            if r_drop < f.drop:
+                stats.dropped += 1
+                continue
+            if r_corrupt < f.corrupt:
+                byte ^= mask
+                stats.corrupted += 1
+            if r_delay < f.delay:
+                self._until = max(self._until, now + f.delay_time)
+                stats.delayed += 1
+            kept.append(byte)
+        self._held += kept
+        if now >= self._until:
+            self._flush()
+        elif self._release is None:
+            self._release = loop.call_at(self._until, self._flush)
+
+    def _flush(self) -> None:
+        self._release = None
+        loop = asyncio.get_running_loop()
+        if loop.time() < self._until:  # a later delay extended the hold
+            self._release = loop.call_at(self._until, self._flush)
+            return
+        if self._held and self.out is not None:
+            self.stats.forwarded += len(self._held)
+            self.out.write(bytes(self._held))
+        self._held.clear()
+
+    def close(self) -> None:
+        if self._release is not None:
+            self._release.cancel()
+
+
+class FaultyRelay:
+    """Relays bytes between ``upstream`` (a pyserial URL or device path) and a new
+    pseudo-terminal (:attr:`path`), with :class:`Faults`.  ``faults`` may be
+    replaced at any time.  Use as ``async with FaultyRelay(port) as relay:``."""
+
+    def __init__(
+        self, upstream: str, faults: Faults | None = None, *, seed: int = 0, baudrate: int = 9600
+    ) -> None:
+        self.upstream = upstream
+        self.faults = faults or Faults()
+        self.baudrate = baudrate
+        self.stats = RelayStats()
+        self.pty = PseudoTerminal()
+        self.path = self.pty.path
+        self._cut_until = 0.0
+        self._up = _Direction(self, random.Random(seed * 2), self.stats.to_upstream)
+        self._down = _Direction(self, random.Random(seed * 2 + 1), self.stats.to_downstream)
+        self._links: list[Link] = []
+        self.lost = asyncio.Event()
+        """Set when the upstream port is lost (the relay does not reopen it)."""
+
+    def is_cut(self, now: float | None = None) -> bool:
+        now = asyncio.get_running_loop().time() if now is None else now
+        return now < self._cut_until
+
+    def cut(self, duration: float = float("inf")) -> None:
+        """Lose every byte, both ways, for ``duration`` seconds (default: until
+        :meth:`restore`)."""
+        self._cut_until = asyncio.get_running_loop().time() + duration
+        log.info("relay: line cut for %g s", duration)
+
+    def restore(self) -> None:
+        self._cut_until = 0.0
+        log.info("relay: line restored")
+
+    def _lost(self, exc: Exception | None) -> None:
+        if not self.lost.is_set():
+            log.warning("relay: upstream %s lost (%s)", self.upstream, exc)
+            self.lost.set()
+
+    async def __aenter__(self) -> Self:
+        try:
+            up = await open_link(self.upstream, self._down.push, self._lost, baudrate=self.baudrate)
+            self._links.append(up)
+            down = await open_link(self.pty, self._up.push, self._lost)
+            self._links.append(down)
+        except BaseException:
+            await self.aclose()
+            raise
+        self._up.out, self._down.out = up, down
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.aclose()
+
+    async def aclose(self) -> None:
+        self._up.close()
+        self._down.close()
+        self._up.out = self._down.out = None
+        for link in self._links:
+            link.close()
+        self._links.clear()
+        await asyncio.sleep(0)
+        self.pty.close()
+
+
+async def _main(args: argparse.Namespace) -> None:
+    faults = Faults(
+        corrupt=args.corrupt,
+        drop=args.drop,
+        delay=args.delay,
+        delay_time=args.delay_time,
+        cut=args.cut,
+        cut_time=args.cut_time,
+    )
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    async with FaultyRelay(args.upstream, faults, seed=args.seed, baudrate=args.baudrate) as relay:
+        print(relay.path, flush=True)
+        waiters = [asyncio.ensure_future(stop.wait()), asyncio.ensure_future(relay.lost.wait())]
+        await asyncio.wait(waiters, return_when=asyncio.FIRST_COMPLETED)
+        for waiter in waiters:
+            waiter.cancel()
+        log.info("relay: %s", relay.stats)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m commanding_sensors.serial.relay",
+        description="Relay a serial port to a new pty with injected faults; print its path.",
+    )
+    parser.add_argument("upstream", help="pyserial URL or device path to relay")
+    parser.add_argument("--baudrate", type=int, default=9600)
+    parser.add_argument("--seed", type=int, default=0)
+    for name in ("corrupt", "drop", "delay", "cut"):
+        parser.add_argument(f"--{name}", type=float, default=0.0, help="per-byte rate")
+    parser.add_argument("--delay-time", type=float, default=0.2)
+    parser.add_argument("--cut-time", type=float, default=0.5)
+    parser.add_argument("--log-level", default="INFO")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr)
+    with contextlib.suppress(KeyboardInterrupt):
+        asyncio.run(_main(args))
+
+
+if __name__ == "__main__":
+    main()
