@@ -1,0 +1,149 @@
+"""The sonar ring against an independent plain-Python ray caster, and the specular
+rule at known angles."""
+
+from __future__ import annotations
+
+import math
+import random
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from commanding_sensors import sonar_angles
+from commanding_sensors.sim import SimConfig, SimulatedRobot, SonarConfig, World, WorldError
+
+WORLDS = Path(__file__).resolve().parent.parent / "examples" / "worlds"
+
+
+def building(nx: int, ny: int) -> World:
+    """A grid of 5 x 5 m rooms, each with a tilted box: 8 segments a room."""
+    rooms = [
+        {"min": [5 * i, 5 * j], "max": [5 * i + 5, 5 * j + 5]} for i in range(nx) for j in range(ny)
+    ]
+    boxes = [
+        {"center": [5 * i + 3.8, 5 * j + 3.6], "size": [1.0, 0.6], "angle_deg": 20.0}
+        for i in range(nx)
+        for j in range(ny)
+    ]
+    start = {"x": 1.6, "y": 2.0}
+    return World.from_dict({"start": start, "rooms": rooms, "boxes": boxes})
+
+
+PLAIN = SonarConfig(
+    rays_per_cone=1, noise=0.0, specular=False, min_range=0.0, max_range=100.0, ring_radius=0.25
+)
+
+
+def reference_range(world: World, ox: float, oy: float, angle: float) -> float:
+    """Nearest crossing of one ray with every wall, one segment at a time."""
+    dx, dy = math.cos(angle), math.sin(angle)
+    best = math.inf
+    for (ax, ay), (bx, by) in zip(
+        world.segments.a.tolist(), world.segments.b.tolist(), strict=True
+    ):
+        ex, ey = bx - ax, by - ay
+        denom = dx * ey - dy * ex
+        if abs(denom) < 1e-12:
+            continue
+        t = ((ax - ox) * ey - (ay - oy) * ex) / denom
+        u = ((ax - ox) * dy - (ay - oy) * dx) / denom
+        if t >= 0 and 0 <= u <= 1:
+            best = min(best, t)
+    return best
+
+
+def random_poses(
+    world: World, robot: SimulatedRobot, count: int, seed: int
+) -> list[tuple[float, float, float]]:
+    rng = random.Random(seed)
+    xs, ys = world.segments.a[:, 0], world.segments.a[:, 1]
+    poses: list[tuple[float, float, float]] = []
+    while len(poses) < count:
+        pose = (
+            rng.uniform(xs.min(), xs.max()),
+            rng.uniform(ys.min(), ys.max()),
+            rng.uniform(-4, 4),
+        )
+        try:
+            robot.place(*pose)
+        except WorldError:
+            continue
+        poses.append(pose)
+    return poses
+
+
+@pytest.mark.parametrize(
+    "world",
+    [
+        World.from_toml(WORLDS / "hallway.toml"),
+        World.from_toml(WORLDS / "two_doors.toml"),
+        building(9, 7),
+    ],
+    ids=["hallway", "two_doors", "building-500"],
+)
+def test_single_ray_sonar_matches_plain_caster(world: World) -> None:
+    robot = SimulatedRobot(world, config=SimConfig(sonar=PLAIN))
+    bearings = sonar_angles()
+    for x, y, heading in random_poses(world, robot, 40, seed=3):
+        poses = np.tile([x, y, heading], (24, 1))
+        got = robot.sensors.sonar_ranges(poses, None)
+        for k, bearing in enumerate(bearings):
+            ox = x + PLAIN.ring_radius * math.cos(heading + bearing)
+            oy = y + PLAIN.ring_radius * math.sin(heading + bearing)
+            want = reference_range(world, ox, oy, heading + bearing)
+            assert got[k] == pytest.approx(want, rel=1e-9, abs=1e-9), (x, y, heading, k)
+
+
+ONE_WALL = World.from_dict(
+    {"start": {"x": 0.0, "y": 0.0}, "walls": [{"points": [[3.0, -20.0], [3.0, 20.0]]}]}
+)
+
+
+@pytest.mark.parametrize("incidence_deg", [0.0, 20.0, 39.0, 41.0, 60.0])
+def test_specular_rule_at_known_angles(incidence_deg: float) -> None:
+    sonar = PLAIN.model_copy(update={"specular": True, "critical_angle_deg": 40.0})
+    robot = SimulatedRobot(ONE_WALL, config=SimConfig(sonar=sonar))
+    heading = math.radians(incidence_deg - 7.5)  # sonar 0 looks 7.5 degrees left of heading
+    ranges = robot.sensors.sonar_ranges(np.tile([0.0, 0.0, heading], (24, 1)), None)
+    beam = heading + math.radians(7.5)
+    expected = (3.0 - sonar.ring_radius * math.cos(beam)) / math.cos(beam)
+    if incidence_deg < 40.0:
+        assert ranges[0] == pytest.approx(expected)
+    else:
+        assert ranges[0] == math.inf
+
+
+def test_cone_sees_the_nearest_echo_and_limits_apply() -> None:
+    sonar = PLAIN.model_copy(update={"rays_per_cone": 5, "half_width_deg": 15.0, "max_range": 5.0})
+    robot = SimulatedRobot(ONE_WALL, config=SimConfig(sonar=sonar))
+    ranges = robot.sensors.sonar_ranges(np.tile([0.0, 0.0, 0.0], (24, 1)), None)
+    # Sonar 0 at +7.5 deg: its rays at -7.5, 0, 7.5, 15, 22.5 deg; the one at 0 deg
+    # meets the wall square on and is the nearest echo.
+    o = 0.25 * math.cos(math.radians(7.5))
+    assert ranges[0] == pytest.approx(3.0 - o)
+    assert ranges[12] == math.inf  # facing away: beyond max range / no wall
+
+
+def test_noise_is_about_one_percent() -> None:
+    sonar = PLAIN.model_copy(update={"noise": 0.01})
+    robot = SimulatedRobot(ONE_WALL, config=SimConfig(sonar=sonar))
+    poses = np.tile([0.0, 0.0, math.radians(-7.5)], (24, 1))
+    clean = robot.sensors.sonar_ranges(poses, None)[0]
+    rng = np.random.default_rng(5)
+    samples = np.array([robot.sensors.sonar_ranges(poses, rng)[0] for _ in range(2000)])
+    assert abs(samples.mean() / clean - 1) < 0.002
+    assert samples.std() / clean == pytest.approx(0.01, rel=0.1)
+
+
+def test_infrared_and_bumpers_near_a_wall() -> None:
+    robot = SimulatedRobot(ONE_WALL)
+    front = 3.0 - robot.config.drive.length / 2
+    robot.place(front - 0.3, 0.0, 0.0)  # 0.3 m from the wall
+    ir = robot.sensors.infrared_ranges(*robot.true_pose, None)
+    assert ir[0] == pytest.approx(0.3)
+    assert all(r == math.inf for r in ir[2:7])
+    assert not robot.sensors.bumpers(*robot.true_pose).any()
+    robot.place(front - 0.01, 0.0, 0.0)
+    pressed = robot.sensors.bumpers(*robot.true_pose).tolist()
+    assert pressed == [True, False, False, False, False, False, False, True]
