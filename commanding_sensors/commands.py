@@ -141,8 +141,8 @@ class Outcome(StrEnum):
     """It won, but the robot raised while executing it."""
 
 
-class Executed(BaseModel):
-    """The command a decision chose: what it was, who sent it, at which priority."""
+class Submission(BaseModel):
+    """A command as a client submitted it: its number, who sent it, at which priority."""
 
     model_config = ConfigDict(frozen=True)
 
@@ -173,7 +173,7 @@ class Verdict(BaseModel):
     priority: Priority
     command: Command
     outcome: Outcome
-    executed: Executed | None = None
+    executed: Submission | None = None
     decision: int | None = None
     submitted_at: float
     decided_at: float

@@ -38,21 +38,29 @@ _MOTION_OF = {
 class RecordingRobot:
     """Implements :class:`~commanding_sensors.robot.Robot`; records, never moves.
 
-    ``delay``: seconds each ``execute`` takes (0: returns at once, without yielding).
-    ``fail_on``: a predicate; ``execute`` raises :class:`RobotError` for commands it
-    accepts.  ``executed`` lists executed commands in order; ``stops`` counts stops.
+    ``delay``: seconds each ``execute`` takes; ``turns``: event-loop turns it yields
+    besides (both 0: it returns at once, without yielding).  ``fail_on``: a
+    predicate; ``execute`` raises :class:`RobotError` for the commands it accepts.
+    ``on_execute`` is called with each command as it is executed.  ``executed``
+    lists executed commands in order (unless ``keep`` is false); ``stops`` counts
+    stops and ``stops_while_executing`` those that came during an ``execute``.
     """
 
     def __init__(
         self,
         *,
         delay: float = 0.0,
+        turns: int = 0,
         fail_on: Callable[[Command], bool] | None = None,
+        on_execute: Callable[[Command], None] | None = None,
         keep: bool = True,
     ) -> None:
         self.delay = delay
+        self.turns = turns
         self.fail_on = fail_on
+        self.on_execute = on_execute
         self.keep = keep
+        self.stops_while_executing = 0
         self.executed: list[Command] = []
         self.executed_count = 0
         self.stops = 0
@@ -66,9 +74,13 @@ class RecordingRobot:
         try:
             if self.delay > 0:
                 await asyncio.sleep(self.delay)
+            for _ in range(self.turns):
+                await asyncio.sleep(0)
             if self.fail_on is not None and self.fail_on(command):
                 raise RobotError(f"refused {command}")
             self.executed_count += 1
+            if self.on_execute is not None:
+                self.on_execute(command)
             if self.keep:
                 self.executed.append(command)
             self._apply(command)
@@ -94,6 +106,8 @@ class RecordingRobot:
 
     async def stop(self) -> None:
         self.stops += 1
+        if self.executing:
+            self.stops_while_executing += 1
         self.motion = Motion.STOPPED
         self.linear = self.angular = 0.0
 
