@@ -1,7 +1,18 @@
 """commanding-sensors: sensors that command, a server that arbitrates by priority,
-and one robot interface for a simulated or a real LABMATE-like base."""
+and one robot interface for a simulated or a real LABMATE-like base.
 
-from .commands import Command, CommandName, Executed, Outcome, Priority, Verdict
+The public surface, in the paper's words:
+
+- :class:`Command`, :class:`Verdict`, :class:`Outcome`: what clients ask, what they hear back;
+- :class:`Server`, :class:`Client`, :class:`EmergencyExit`, :class:`Lock`: the multiplexer;
+- :class:`Robot`: the low-level controller's interface, implemented by
+  :class:`SimulatedRobot` (in-process) and the serial driver;
+- :mod:`commanding_sensors.clock`: real time or fast virtual time.
+"""
+
+from . import clock
+from .commands import Command, CommandName, Outcome, Priority, Submission, Verdict
+from .decision import Choice, decide
 from .robot import (
     BumperState,
     InfraredScan,
@@ -13,15 +24,40 @@ from .robot import (
     SonarScan,
     sonar_angles,
 )
+from .server import (
+    Client,
+    ClientDisconnected,
+    Control,
+    Decision,
+    EmergencyExit,
+    Hold,
+    Lock,
+    Notice,
+    Server,
+    ServerConfig,
+    ServerRecord,
+    ServerStopped,
+    Subscription,
+    UnknownClient,
+)
+from .sim import SimConfig, SimulatedRobot, Telemetry, World, WorldError
 from .testing import RecordingRobot
 
 __all__ = [
     "BumperState",
+    "Choice",
+    "Client",
+    "ClientDisconnected",
     "Command",
     "CommandName",
-    "Executed",
+    "Control",
+    "Decision",
+    "EmergencyExit",
+    "Hold",
     "InfraredScan",
+    "Lock",
     "Motion",
+    "Notice",
     "Outcome",
     "Pose",
     "Priority",
@@ -29,7 +65,21 @@ __all__ = [
     "Robot",
     "RobotError",
     "RobotState",
+    "Server",
+    "ServerConfig",
+    "ServerRecord",
+    "ServerStopped",
+    "SimConfig",
+    "SimulatedRobot",
     "SonarScan",
+    "Submission",
+    "Subscription",
+    "Telemetry",
+    "UnknownClient",
     "Verdict",
+    "World",
+    "WorldError",
+    "clock",
+    "decide",
     "sonar_angles",
 ]
