@@ -10,8 +10,8 @@ makes the same number of draws for every byte, so *which* bytes are hit depends
 only on the seed and the byte's position in its direction, not on timing.
 
 Rates are per byte.  ``corrupt``: xor the byte with a random non-zero value.
-``drop``: lose it.  ``delay``: hold it and everything behind it in its direction
-for ``delay_time`` seconds (order is kept).  ``cut``: lose it and every byte in
+``drop``: lose it.  ``delay``: deliver it ``delay_time`` seconds late (the bytes behind it
+wait for it: order is kept).  ``cut``: lose it and every byte in
 both directions for ``cut_time`` seconds.  :meth:`FaultyRelay.cut` and
 :meth:`~FaultyRelay.restore` cut the line by hand.
 
@@ -28,6 +28,7 @@ import logging
 import random
 import signal
 import sys
+from collections import deque
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Annotated, Self
@@ -65,8 +66,10 @@ class DirectionStats:
 
 @dataclass
 class RelayStats:
-    to_upstream: DirectionStats = field(default_factory=DirectionStats)
-    to_downstream: DirectionStats = field(default_factory=DirectionStats)
+    to_robot: DirectionStats = field(default_factory=DirectionStats)
+    """From the new pty (the driver's side) to the upstream port."""
+    to_host: DirectionStats = field(default_factory=DirectionStats)
+    """From the upstream port back to the driver."""
 
 
 class _Direction:
@@ -74,24 +77,19 @@ class _Direction:
         self.relay = relay
         self.rng = rng
         self.stats = stats
+        self.faults = Faults()
         self.out: Link | None = None
-        self._held = bytearray()
-        self._until = 0.0
-        self._release: asyncio.TimerHandle | None = None
+        self._held: deque[tuple[float, bytes]] = deque()  # (release time, bytes), in order
+        self._last = 0.0  # release time of the last byte held
+        self._timer: asyncio.TimerHandle | None = None
 
     def push(self, data: bytes) -> None:
-        relay, rng, stats = self.relay, self.rng, self.stats
-        f = relay.faults
-        loop = asyncio.get_running_loop()
-        now = loop.time()
-        kept = bytearray()
+        relay, rng, stats, f = self.relay, self.rng, self.stats, self.faults
+        now = asyncio.get_running_loop().time()
+        chunk, at = bytearray(), now
         for byte in data:
-            r_cut, r_drop, r_corrupt, r_delay = (
-                rng.random(),
-                rng.random(),
-                rng.random(),
-                rng.random(),
-            )
+            # Always five draws a byte: what is hit depends on the position only.
+            r_cut, r_drop, r_corrupt, r_delay = (rng.random() for _ in range(4))
             mask = rng.randrange(1, 256)
             if relay.is_cut(now) or r_cut < f.cut:
                 if not relay.is_cut(now):
@@ -104,52 +102,83 @@ class _Direction:
             if r_corrupt < f.corrupt:
                 byte ^= mask
                 stats.corrupted += 1
+            release = max(now, self._last)
             if r_delay < f.delay:
-                self._until = max(self._until, now + f.delay_time)
+                release = max(release, now + f.delay_time)
                 stats.delayed += 1
-            kept.append(byte)
-        self._held += kept
-        if now >= self._until:
-            self._flush()
-        elif self._release is None:
-            self._release = loop.call_at(self._until, self._flush)
+            if release != at and chunk:
+                self._held.append((at, bytes(chunk)))
+                chunk.clear()
+            chunk.append(byte)
+            at = self._last = release
+        if chunk:
+            self._held.append((at, bytes(chunk)))
+        self._release()
 
-    def _flush(self) -> None:
-        self._release = None
+    def _release(self) -> None:
+        self._timer = None
         loop = asyncio.get_running_loop()
-        if loop.time() < self._until:  # a later delay extended the hold
-            self._release = loop.call_at(self._until, self._flush)
-            return
-        if self._held and self.out is not None:
-            self.stats.forwarded += len(self._held)
-            self.out.write(bytes(self._held))
-        self._held.clear()
+        now = loop.time()
+        while self._held and self._held[0][0] <= now:
+            _, data = self._held.popleft()
+            if self.out is not None:
+                self.stats.forwarded += len(data)
+                self.out.write(data)
+        if self._held and self._timer is None:
+            self._timer = loop.call_at(self._held[0][0], self._release)
 
     def close(self) -> None:
-        if self._release is not None:
-            self._release.cancel()
+        if self._timer is not None:
+            self._timer.cancel()
 
 
 class FaultyRelay:
-    """Relays bytes between ``upstream`` (a pyserial URL or device path) and a new
-    pseudo-terminal (:attr:`path`), with :class:`Faults`.  ``faults`` may be
-    replaced at any time.  Use as ``async with FaultyRelay(port) as relay:``."""
+    """Relays bytes between ``upstream`` (a pyserial URL or device path: the robot's
+    side) and a new pseudo-terminal (:attr:`path`: the host's side), with
+    :class:`Faults`.  Setting :attr:`faults` sets both directions;
+    :attr:`to_robot` and :attr:`to_host` set one each, at any time.
+    Use as ``async with FaultyRelay(port) as relay:``."""
 
     def __init__(
         self, upstream: str, faults: Faults | None = None, *, seed: int = 0, baudrate: int = 9600
     ) -> None:
         self.upstream = upstream
-        self.faults = faults or Faults()
         self.baudrate = baudrate
         self.stats = RelayStats()
         self.pty = PseudoTerminal()
         self.path = self.pty.path
         self._cut_until = 0.0
-        self._up = _Direction(self, random.Random(seed * 2), self.stats.to_upstream)
-        self._down = _Direction(self, random.Random(seed * 2 + 1), self.stats.to_downstream)
+        self._up = _Direction(self, random.Random(seed * 2), self.stats.to_robot)
+        self._down = _Direction(self, random.Random(seed * 2 + 1), self.stats.to_host)
+        self.faults = faults or Faults()
         self._links: list[Link] = []
         self.lost = asyncio.Event()
         """Set when the upstream port is lost (the relay does not reopen it)."""
+
+    @property
+    def faults(self) -> Faults:
+        """The faults of both directions (those towards the robot, if they differ)."""
+        return self._up.faults
+
+    @faults.setter
+    def faults(self, faults: Faults) -> None:
+        self._up.faults = self._down.faults = faults
+
+    @property
+    def to_robot(self) -> Faults:
+        return self._up.faults
+
+    @to_robot.setter
+    def to_robot(self, faults: Faults) -> None:
+        self._up.faults = faults
+
+    @property
+    def to_host(self) -> Faults:
+        return self._down.faults
+
+    @to_host.setter
+    def to_host(self, faults: Faults) -> None:
+        self._down.faults = faults
 
     def is_cut(self, now: float | None = None) -> bool:
         now = asyncio.get_running_loop().time() if now is None else now

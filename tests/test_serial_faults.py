@@ -1,0 +1,149 @@
+"""Faults on the line, through the fault-injecting relay between two real
+pseudo-terminals: corrupted, dropped and delayed bytes, and a cut line.
+
+For every fault the same three things must hold: no command is executed twice;
+every verdict is truthful (a command ``execute`` returned from was executed
+exactly once, and one that raised and was executed anyway was followed by a stop
+before anything else moved the robot); and the run ends with the robot stopped or
+the link recovered.  Which bytes are hit is seeded; nothing asserts on time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+from test_serial import eventually, real_time
+
+from commanding_sensors import Command, RecordingRobot, RobotError
+from commanding_sensors.serial.driver import LinkState, SerialRobot
+from commanding_sensors.serial.emulator import serve
+from commanding_sensors.serial.relay import Faults, FaultyRelay
+
+DRIVER = {
+    "baudrate": 115200,
+    "timeout": 0.05,
+    "retries": 3,
+    "keepalive": 0.1,
+    "backoff": (0.02, 0.1),
+}
+
+
+class LoggingRobot(RecordingRobot):
+    """Keeps one ordered log of commands executed and stops."""
+
+    def __init__(self) -> None:
+        super().__init__(on_execute=lambda c: self.log.append(c))
+        self.log: list[Command | str] = []
+
+    async def stop(self) -> None:
+        self.log.append("stop")
+        await super().stop()
+
+
+def check_truthful(robot: LoggingRobot, accepted: list[Command], failed: list[Command]) -> None:
+    executed = [c for c in robot.log if isinstance(c, Command)]
+    assert len(executed) == len(set(executed)), "a command was executed twice"
+    assert all(c in executed for c in accepted), "an accepted command was not executed"
+    for command in failed:
+        if command in robot.log:
+            after = robot.log[robot.log.index(command) + 1 :]
+            assert after and after[0] == "stop", f"{command} failed, ran, and was not stopped"
+
+
+async def run_commands(driver: SerialRobot, count: int) -> tuple[list[Command], list[Command]]:
+    accepted: list[Command] = []
+    failed: list[Command] = []
+    for i in range(count):
+        async with asyncio.timeout(10):
+            await driver.wait_for(LinkState.UP)
+        command = Command.go_forward(round(0.001 * (i + 1), 3))
+        try:
+            await driver.execute(command)
+        except RobotError:
+            failed.append(command)
+        else:
+            accepted.append(command)
+        if i % 5 == 4:
+            try:
+                await driver.read_state()
+            except RobotError:
+                pass
+    return accepted, failed
+
+
+@pytest.mark.parametrize(
+    ("faults", "seed"),
+    [
+        (Faults(corrupt=0.01), 1),
+        (Faults(drop=0.01), 2),
+        (Faults(delay=0.004, delay_time=0.1), 3),
+        (Faults(cut=0.004, cut_time=0.3), 4),
+        (Faults(corrupt=0.005, drop=0.005, delay=0.002, delay_time=0.1, cut=0.0005), 5),
+    ],
+    ids=["corrupt", "drop", "delay", "cut", "mixed"],
+)
+@real_time
+async def test_faults_never_double_execute_nor_lie(faults, seed):
+    robot = LoggingRobot()
+    async with (
+        serve(robot, watchdog=0.5) as served,
+        FaultyRelay(served.path, seed=seed) as relay,
+        SerialRobot(relay.path, **DRIVER) as driver,
+    ):
+        relay.faults = faults
+        accepted, failed = await run_commands(driver, 40)
+        relay.faults = Faults()
+        relay.restore()
+        async with asyncio.timeout(10):
+            await driver.wait_for(LinkState.UP)
+        await driver.stop()  # recovered: the link works, and the robot ends stopped
+        assert not robot.moving
+        hits = relay.stats.to_robot, relay.stats.to_host
+        assert sum(h.corrupted + h.dropped + h.delayed + h.cut for h in hits) > 0
+        assert driver.stats.timeouts > 0
+    check_truthful(robot, accepted, failed)
+    assert len(accepted) + len(failed) == 40 and accepted
+
+
+@real_time
+async def test_a_cut_line_stops_the_robot_and_the_link_recovers():
+    robot = LoggingRobot()
+    async with (
+        serve(robot, watchdog=0.3) as served,
+        FaultyRelay(served.path) as relay,
+        SerialRobot(relay.path, **DRIVER) as driver,
+    ):
+        await driver.execute(Command.go_forward(0.3))
+        relay.cut()
+        with pytest.raises(RobotError, match="not acknowledged"):
+            await driver.execute(Command.go_forward(0.4))
+        assert driver.link is not LinkState.UP
+        with pytest.raises(RobotError, match="link"):
+            await driver.read_sonars()  # refused at once while the link is down
+        await eventually(lambda: not robot.moving)  # its watchdog stops it in the silence
+        relay.restore()
+        async with asyncio.timeout(10):
+            await driver.wait_for(LinkState.UP)
+        await driver.execute(Command.go_forward(0.5))
+        assert driver.stats.reconnects == 1 and driver.stats.failures >= 1
+        assert served.emulator.stats.watchdog_stops == 1
+    assert [c.speed for c in robot.executed] == [0.3, 0.5]
+
+
+@real_time
+async def test_a_delayed_reply_is_not_a_second_execution():
+    robot = LoggingRobot()
+    async with (
+        serve(robot, watchdog=None) as served,
+        FaultyRelay(served.path) as relay,
+        SerialRobot(relay.path, **DRIVER | {"keepalive": None}) as driver,
+    ):
+        # Every reply comes later than one attempt waits, sooner than all of them.
+        relay.to_host = Faults(delay=1.0, delay_time=0.12)
+        await driver.execute(Command.go_forward(0.3))
+        relay.faults = Faults()
+        assert driver.stats.retries >= 1
+        assert served.emulator.stats.duplicates >= 1
+        await eventually(lambda: driver.stats.stale >= 1)  # late copies of the answer
+    assert robot.executed == [Command.go_forward(0.3)]
