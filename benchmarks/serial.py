@@ -1,0 +1,101 @@
+"""Round-trip time over a pseudo-terminal, beside the frames' time on a real wire.
+
+A motion command (``GO-FRWD`` and its ``ACK``) and a full sonar read
+(``READ-SONARS`` and a 24-sonar ``SONARS`` reply) go through the real driver, a
+real pseudo-terminal and the real emulator (a :class:`RecordingRobot` behind it,
+so the robot itself costs nothing).  Both ends run in this one process on one
+event loop, so the time is the sum of both sides' software plus the kernel's pty,
+an upper bound on either side alone.  A pty moves bytes at no baud rate, so the
+round trip is all software; the wire time of the same frames at a baud rate is
+their bytes x 10 bits (8N1) / baud.  The *share* is software / wire time.
+
+Target (issue 6): under 10 % of the wire time at 9600 baud, under 50 % at 115200.
+
+    python -m benchmarks.serial
+"""
+
+from __future__ import annotations
+
+import asyncio
+import gc
+import json
+import statistics
+import time
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+from commanding_sensors import Command, RecordingRobot
+from commanding_sensors.serial.codec import Codec
+from commanding_sensors.serial.driver import BITS_PER_BYTE, SerialRobot
+from commanding_sensors.serial.emulator import serve
+from commanding_sensors.serial.messages import Ack, Execute, Read, Reading, Sonars
+
+BAUDS = (9600, 115200)
+TARGETS = {9600: 0.10, 115200: 0.50}
+WARMUP = 50
+ROUNDS = {"motion": 1000, "sonar": 500}
+
+
+def frame_bytes(*messages: Any) -> int:
+    codec = Codec()
+    return sum(len(codec.encode(0, m)) for m in messages)
+
+
+async def timings(call: Callable[[], Awaitable[object]], rounds: int) -> list[float]:
+    for _ in range(WARMUP):
+        await call()
+    out = []
+    for _ in range(rounds):
+        start = time.perf_counter()
+        await call()
+        out.append(time.perf_counter() - start)
+    return out
+
+
+def summary(samples: list[float], wire_bytes: int) -> dict[str, Any]:
+    cuts = statistics.quantiles(samples, n=100)
+    p50, p99 = statistics.median(samples), cuts[98]
+    out: dict[str, Any] = {
+        "p50_ms": round(p50 * 1e3, 3),
+        "p99_ms": round(p99 * 1e3, 3),
+        "frame_bytes": wire_bytes,
+    }
+    for baud in BAUDS:
+        wire = wire_bytes * BITS_PER_BYTE / baud
+        out[f"wire_ms_{baud}"] = round(wire * 1e3, 2)
+        out[f"share_p50_{baud}"] = round(p50 / wire, 4)
+        out[f"share_p99_{baud}"] = round(p99 / wire, 4)
+    return out
+
+
+async def main() -> dict[str, Any]:
+    robot = RecordingRobot(keep=False)
+    async with serve(robot, watchdog=None) as served:
+        async with SerialRobot(served.path, keepalive=None) as driver:
+            go = Command.go_forward(0.3)
+            gc.collect()
+            gc.disable()
+            try:
+                motion = await timings(lambda: driver.execute(go), ROUNDS["motion"])
+                sonar = await timings(driver.read_sonars, ROUNDS["sonar"])
+            finally:
+                gc.enable()
+            scan = await driver.read_sonars()
+            assert driver.stats.retries == 0
+    sonar_reply = Sonars(0.0, scan.pose, scan.ranges, tuple(0.0 for _ in scan.ranges))
+    result: dict[str, Any] = {
+        "benchmark": "serial round trip over a pty (driver + emulator in one process)",
+        "motion": summary(motion, frame_bytes(Execute(go), Ack())),
+        "sonar": summary(sonar, frame_bytes(Read(Reading.SONARS), sonar_reply)),
+        "target_share": {str(b): t for b, t in TARGETS.items()},
+    }
+    result["meets_target"] = all(
+        result[kind][f"share_p99_{baud}"] < share
+        for kind in ("motion", "sonar")
+        for baud, share in TARGETS.items()
+    )
+    return result
+
+
+if __name__ == "__main__":
+    print(json.dumps(asyncio.run(main())))
