@@ -774,6 +774,11 @@ class Server:
             self._notice("release", exit.name)
 
     @property
+    def lock_priority(self) -> int | None:
+        """The priority of the highest lock engaged, ``None`` when unlocked."""
+        return self._lock_priority()
+
+    @property
     def emergency(self) -> bool:
         """True while any emergency exit is triggered."""
         return self._emergency()

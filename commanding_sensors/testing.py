@@ -41,7 +41,7 @@ class RecordingRobot:
     ``delay``: seconds each ``execute`` takes; ``turns``: event-loop turns it yields
     besides (both 0: it returns at once, without yielding).  ``fail_on``: a
     predicate; ``execute`` raises :class:`RobotError` for the commands it accepts.
-    ``on_execute`` is called with each command as it is executed.  ``executed``
+    ``on_execute`` is called with each command as its ``execute`` begins.  ``executed``
     lists executed commands in order (unless ``keep`` is false); ``stops`` counts
     stops and ``stops_while_executing`` those that came during an ``execute``.
     """
@@ -71,6 +71,8 @@ class RecordingRobot:
 
     async def execute(self, command: Command) -> None:
         self.executing = True
+        if self.on_execute is not None:
+            self.on_execute(command)
         try:
             if self.delay > 0:
                 await asyncio.sleep(self.delay)
@@ -79,8 +81,6 @@ class RecordingRobot:
             if self.fail_on is not None and self.fail_on(command):
                 raise RobotError(f"refused {command}")
             self.executed_count += 1
-            if self.on_execute is not None:
-                self.on_execute(command)
             if self.keep:
                 self.executed.append(command)
             self._apply(command)
