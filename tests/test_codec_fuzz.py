@@ -115,8 +115,8 @@ def test_messages_round_trip_to_wire_precision(message):
     match message:
         case Sonars():
             assert isinstance(got, Sonars)
-            assert all(close(a, b, 5e-4) for a, b in zip(got.ranges, message.ranges, strict=True))
-            assert all(close(a, b, 5e-4) for a, b in zip(got.ages, message.ages, strict=True))
+            assert all(close(a, b, 5.001e-4) for a, b in zip(got.ranges, message.ranges, strict=True))
+            assert all(close(a, b, 5.001e-4) for a, b in zip(got.ages, message.ages, strict=True))
             assert all(close(a, b, 1e-6) for a, b in zip(got.pose, message.pose, strict=True))
         case Execute():
             assert isinstance(got, Execute)

@@ -147,3 +147,28 @@ async def test_a_delayed_reply_is_not_a_second_execution():
         assert served.emulator.stats.duplicates >= 1
         await eventually(lambda: driver.stats.stale >= 1)  # late copies of the answer
     assert robot.executed == [Command.go_forward(0.3)]
+
+
+@real_time
+async def test_the_servers_verdicts_over_a_faulty_link_are_truthful():
+    from commanding_sensors import Outcome, Server
+
+    robot = LoggingRobot()
+    async with (
+        serve(robot, watchdog=0.5) as served,
+        FaultyRelay(served.path, Faults(drop=0.005, cut=0.002, cut_time=0.2), seed=6) as relay,
+        SerialRobot(relay.path, **DRIVER) as driver,
+        Server(driver) as server,
+    ):
+        client = server.connect("navigator", priority=5)
+        verdicts = []
+        for i in range(30):
+            async with asyncio.timeout(10):
+                await driver.wait_for(LinkState.UP)
+            verdicts.append(await client.submit(Command.go_forward(round(0.001 * (i + 1), 3))))
+        relay.faults = Faults()
+    outcomes = {v.outcome for v in verdicts}
+    assert outcomes <= {Outcome.ACCEPTED, Outcome.FAILED} and Outcome.ACCEPTED in outcomes
+    accepted = [v.command for v in verdicts if v.outcome is Outcome.ACCEPTED]
+    failed = [v.command for v in verdicts if v.outcome is Outcome.FAILED]
+    check_truthful(robot, accepted, failed)

@@ -323,7 +323,16 @@ class SerialRobot:
         await self._request(Execute(command), Ack)
 
     async def stop(self) -> None:
-        await self._request(Execute(Command.stop()), Ack)
+        """Stop the robot.  With the link down this returns without raising: the
+        robot is stopped anyway, by its watchdog during the silence and by the
+        ``HELLO`` that brings the link back up.  Raises :class:`RobotError` only
+        when the robot answers and refuses."""
+        try:
+            await self._request(Execute(Command.stop()), Ack)
+        except RobotError as exc:
+            if self.link is LinkState.UP:
+                raise
+            log.warning("serial %s: STOP not delivered (%s); the robot stops itself", self.url, exc)
 
     async def read_state(self) -> RobotState:
         s, at = await self._request(Read(Reading.STATUS), Status)
