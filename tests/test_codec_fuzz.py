@@ -101,6 +101,9 @@ def test_frames_survive_any_chunking(sent, data):
     assert got == sent
 
 
+HALF_MM = 5.001e-4  # half the wire's unit, and a hair for float rounding
+
+
 def close(a: float, b: float, tolerance: float) -> bool:
     return a == b or abs(a - b) <= tolerance
 
@@ -115,8 +118,10 @@ def test_messages_round_trip_to_wire_precision(message):
     match message:
         case Sonars():
             assert isinstance(got, Sonars)
-            assert all(close(a, b, 5.001e-4) for a, b in zip(got.ranges, message.ranges, strict=True))
-            assert all(close(a, b, 5.001e-4) for a, b in zip(got.ages, message.ages, strict=True))
+            assert all(
+                close(a, b, HALF_MM) for a, b in zip(got.ranges, message.ranges, strict=True)
+            )
+            assert all(close(a, b, HALF_MM) for a, b in zip(got.ages, message.ages, strict=True))
             assert all(close(a, b, 1e-6) for a, b in zip(got.pose, message.pose, strict=True))
         case Execute():
             assert isinstance(got, Execute)
