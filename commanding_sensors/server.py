@@ -195,7 +195,7 @@ class _Pending:
         self.answered = False
 
     def submission(self) -> Submission:
-        return Submission.model_construct(
+        return Submission(
             id=self.id,
             client=self.client.name,
             client_id=self.client.id,
@@ -388,6 +388,8 @@ class Server:
         self._holds = 0
         self._holds_released = asyncio.Event()
         self._locks: list[Lock] = []
+        self._lock_cache: int | None = None  # the highest lock's priority
+        self._triggered = 0  # how many emergency exits are triggered
         self._exits: dict[str, EmergencyExit] = {}
         self._emergency_epoch = 0
         self._history: deque[Decision] = deque(maxlen=self.config.history_size)
@@ -547,7 +549,9 @@ class Server:
             self._next_command_id, client, priority, command, self._loop.time(), future
         )
         self._next_command_id += 1
-        if refuses(command, priority, self._lock_priority(), self._emergency()):
+        if (self._lock_cache is not None or self._triggered) and refuses(
+            command, priority, self._lock_cache, self._triggered > 0
+        ):
             self._answer_alone(pending, Outcome.REFUSED, self._refusal_reason())
         else:
             self._pending.append(pending)
@@ -627,6 +631,7 @@ class Server:
                 lost += f", which {outcome}"
             for pending in choice.rejected:
                 self._answer(pending, Outcome.REJECTED, done, decision_id, executed, lost)
+        # Every part is already validated; construct() skips re-running Command's checks.
         decision = Decision.model_construct(
             id=decision_id,
             time=now,
@@ -682,7 +687,7 @@ class Server:
             raise AssertionError(f"command {pending.id} answered twice")
         pending.answered = True
         future = pending.future
-        verdict = Verdict.model_construct(
+        verdict = Verdict(
             kind="verdict",
             id=pending.id,
             client=pending.client.name,
@@ -719,6 +724,7 @@ class Server:
         """
         lock = Lock(self, _valid_priority(priority), owner)
         self._locks.append(lock)
+        self._locks_changed()
         self._notice("lock", owner or None, f"priority {lock.priority}")
         self._refuse_pending()
         return lock
@@ -727,13 +733,18 @@ class Server:
         if lock.engaged:
             lock.engaged = False
             self._locks.remove(lock)
+            self._locks_changed()
             self._notice("unlock", lock.owner or None, f"priority {lock.priority}")
 
     def _lock_priority(self) -> int | None:
-        return min((lock.priority for lock in self._locks), default=None)
+        return self._lock_cache
 
     def _emergency(self) -> bool:
-        return any(exit.triggered for exit in self._exits.values())
+        return self._triggered > 0
+
+    def _locks_changed(self) -> None:
+        self._lock_cache = min((lock.priority for lock in self._locks), default=None)
+        self._triggered = sum(exit.triggered for exit in self._exits.values())
 
     def _refusal_reason(self) -> str:
         if self._emergency():
@@ -760,6 +771,7 @@ class Server:
 
     def _engage_emergency(self, exit: EmergencyExit, reason: str) -> None:
         exit.triggered = True
+        self._locks_changed()
         exit.reason = reason
         exit.count += 1
         self._emergency_epoch += 1
@@ -770,6 +782,7 @@ class Server:
     def _release_emergency(self, exit: EmergencyExit) -> None:
         if exit.triggered:
             exit.triggered = False
+            self._locks_changed()
             logger.info("Emergency exit %s released", exit.name)
             self._notice("release", exit.name)
 
@@ -897,6 +910,8 @@ class Server:
         return subscription
 
     def _publish(self, record: ServerRecord) -> None:
+        if not self._subscriptions:
+            return
         for subscription in self._subscriptions:
             subscription._push(record)
 
