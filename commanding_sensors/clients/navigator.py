@@ -1,0 +1,43 @@
+"""The simple navigator: a general controller that always commands GO-FRWD.
+
+:Reads: the motion state of each frame (nothing else).
+:Commands: at priority **9** (low): RESET on its first frame (as in the paper's
+    log), then GO-FRWD at ``speed`` on every frame, except while the robot is
+    rotating: a turn resumes the forward motion by itself, and a GO-FRWD would cut
+    the turn short.
+"""
+
+from __future__ import annotations
+
+from ..commands import Command
+from ..robot import Motion
+from ..sensing import Frame
+
+__all__ = ["PRIORITY", "Navigator"]
+
+PRIORITY = 9
+NAME = "Simple Navigation"
+
+
+class Navigator:
+    """``react(frame)``: GO-FRWD unless rotating."""
+
+    def __init__(
+        self,
+        speed: float = 0.3,
+        name: str = NAME,
+        priority: int = PRIORITY,
+        reset_first: bool = True,
+    ) -> None:
+        self.name = name
+        self.priority = priority
+        self.command = Command.go_forward(speed)
+        self._started = not reset_first
+
+    def react(self, frame: Frame) -> Command | None:
+        if not self._started:
+            self._started = True
+            return Command.reset()
+        if frame.motion is Motion.ROTATING:
+            return None
+        return self.command
