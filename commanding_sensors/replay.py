@@ -1,0 +1,70 @@
+"""Replay: a low-level controller that plays a trace's readings back.
+
+:class:`ReplayRobot` implements :class:`~commanding_sensors.robot.Robot`.  Each read
+returns the next recorded reading of its kind at the (virtual) time it was recorded,
+so the same clients, run in virtual time from the same start, see exactly what they
+saw and make the same decisions.  Commands are recorded in ``executed`` and change
+nothing: the readings are the recorded ones.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections import deque
+from typing import Any, TypeVar
+
+from .commands import Command
+from .robot import BumperState, InfraredScan, RobotError, RobotState, SonarScan
+from .trace import Trace
+
+__all__ = ["ReplayRobot"]
+
+R = TypeVar("R")
+
+
+class ReplayRobot:
+    """Plays back the readings of ``trace`` (see the module docstring)."""
+
+    def __init__(self, trace: Trace) -> None:
+        self.trace = trace
+        self._queues: dict[str, deque[Any]] = {
+            kind: deque(trace.of_kind(kind)) for kind in ("state", "sonar", "infrared", "bumpers")
+        }
+        self.executed: list[Command] = []
+        self.stops = 0
+
+    async def _next(self, kind: str) -> Any:
+        queue = self._queues[kind]
+        if not queue:
+            raise RobotError(f"the trace has no more {kind} readings")
+        reading = queue.popleft()
+        delay = reading.time - asyncio.get_running_loop().time()
+        if delay > 0:
+            await asyncio.sleep(delay)
+        return reading
+
+    @property
+    def exhausted(self) -> bool:
+        return not self._queues["sonar"]
+
+    async def execute(self, command: Command) -> None:
+        self.executed.append(command)
+
+    async def stop(self) -> None:
+        self.stops += 1
+
+    async def read_state(self) -> RobotState:
+        state: RobotState = await self._next("state")
+        return state
+
+    async def read_sonars(self) -> SonarScan:
+        scan: SonarScan = await self._next("sonar")
+        return scan
+
+    async def read_infrared(self) -> InfraredScan:
+        scan: InfraredScan = await self._next("infrared")
+        return scan
+
+    async def read_bumpers(self) -> BumperState:
+        bumpers: BumperState = await self._next("bumpers")
+        return bumpers

@@ -1,0 +1,337 @@
+"""Running an experiment: a world, a set of clients, a robot, and what to show.
+
+An :class:`Experiment` says what to run (its world file, the clients it attaches
+to the sensing task, how long, and what success means); :func:`run` runs it on the
+simulator or on a serial robot and returns a :class:`RunResult` with the trace in
+memory; :func:`main` is the command line every ``examples.experimentN`` shares::
+
+    python -m examples.experiment1 [--seed N] [--realtime] [--duration S]
+        [--robot sim | serial:PORT[@BAUD]] [--plot PATH] [--trace PATH] [--quiet]
+
+It prints the client roster, one line per verdict in the paper's style
+(``Accepted TURN-LEFT from 1``), then a summary.  Copy an example to make your own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import itertools
+import logging
+import math
+import os
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel
+
+from . import clock
+from .commands import Outcome, Verdict
+from .figures import FiguresUnavailable, plot_trace
+from .robot import Pose, Robot
+from .sensing import Reactor, SensorHub
+from .server import Server, ServerRecord, Subscription
+from .sim import SimConfig, SimulatedRobot, World
+from .sim.sensors import SonarConfig
+from .trace import ClientEntry, Trace, TraceHeader, TracingRobot, write_trace
+
+__all__ = ["Experiment", "RunResult", "main", "run", "run_sync"]
+
+logger = logging.getLogger("commanding_sensors.runner")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """What to run.
+
+    ``clients(world)`` makes the reactors to attach, highest priority first (the
+    roster's order).  ``finished(robot, world)`` may end the run early (goal
+    reached); ``check(result)`` returns what went wrong, empty on success.
+    """
+
+    name: str
+    title: str
+    world: Path
+    clients: Callable[[World], Sequence[Reactor]]
+    duration: float = 120.0
+    check: Callable[[RunResult], list[str]] = lambda result: []
+    finished: Callable[[SimulatedRobot, World], bool] | None = None
+
+
+@dataclass
+class RunResult:
+    experiment: Experiment
+    seed: int
+    world: World
+    trace: Trace
+    sim_seconds: float
+    wall_seconds: float
+    failures: list[str] = field(default_factory=list)
+    trace_path: Path | None = None
+    plot_path: Path | None = None
+
+    @property
+    def success(self) -> bool:
+        return not self.failures
+
+    @property
+    def collisions(self) -> int:
+        return len(self.trace.of_kind("collision"))
+
+    @property
+    def true_path(self) -> list[Pose]:
+        return [p.true_pose for p in self.trace.of_kind("pose")]
+
+    @property
+    def distance(self) -> float:
+        path = self.true_path
+        return sum(math.dist(a[:2], b[:2]) for a, b in itertools.pairwise(path))
+
+    def verdict_counts(self) -> dict[str, Counter[str]]:
+        counts: dict[str, Counter[str]] = {}
+        for verdict in self.trace.verdicts:
+            counts.setdefault(verdict.client, Counter())[verdict.outcome.value] += 1
+        return counts
+
+    def control_share(self) -> dict[str, float]:
+        """The share of the run each client was in control (idle not counted)."""
+        spans: dict[str, float] = {}
+        current: tuple[str, float] | None = None
+        for notice in self.trace.of_kind("notice"):
+            if notice.event in ("control", "idle", "stop"):
+                if current is not None:
+                    spans[current[0]] = spans.get(current[0], 0.0) + notice.time - current[1]
+                current = (notice.client, notice.time) if notice.event == "control" else None
+        if current is not None:
+            spans[current[0]] = spans.get(current[0], 0.0) + self.sim_seconds - current[1]
+        total = sum(spans.values()) or 1.0
+        return {name: share / total for name, share in spans.items()}
+
+    def took_over(self, client_id: int, loser_id: int | None = None) -> bool:
+        """True if client ``client_id`` won a decision (against ``loser_id``'s command
+        when given): the log's ``Accepted ... from 1`` with ``Rejected ... from 2``."""
+        for decision in self.trace.decisions:
+            winner = decision.winner
+            if winner is None or winner.client_id != client_id:
+                continue
+            if decision.outcome is not Outcome.ACCEPTED:
+                continue
+            if loser_id is None or any(s.client_id == loser_id for s in decision.losers):
+                return True
+        return False
+
+
+class _Echo(logging.Handler):
+    """Prints the server's log lines as the paper printed them."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(record.getMessage(), flush=True)
+
+
+def parse_robot(spec: str) -> tuple[str, str | None, int]:
+    """``sim`` or ``serial:PORT[@BAUD]`` -> (kind, port, baud)."""
+    if spec == "sim":
+        return "sim", None, 0
+    if spec.startswith("serial:") and len(spec) > len("serial:"):
+        port, _, baud = spec[len("serial:") :].partition("@")
+        if baud and not baud.isdigit():
+            raise ValueError(f"--robot: baud rate {baud!r} is not a number")
+        return "serial", port, int(baud) if baud else 9600
+    raise ValueError(f"--robot: {spec!r} is neither 'sim' nor 'serial:PORT[@BAUD]'")
+
+
+async def run(
+    experiment: Experiment,
+    *,
+    seed: int = 1,
+    duration: float | None = None,
+    robot: str = "sim",
+    realtime: bool = False,
+    sonar_noise: bool = True,
+    quiet: bool = True,
+    progress: bool = False,
+) -> RunResult:
+    """Run ``experiment`` once (inside a running loop of the right time mode)."""
+    world = World.from_toml(experiment.world)
+    duration = experiment.duration if duration is None else duration
+    kind, port, baud = parse_robot(robot)
+    config = SimConfig(sonar=SonarConfig(noise=0.01 if sonar_noise else 0.0))
+    sim = SimulatedRobot(world, seed=seed, realtime=realtime, config=config)
+    low_level: Robot
+    if kind == "sim":
+        low_level = sim
+    else:
+        from .serial import SerialRobot
+
+        assert port is not None
+        low_level = SerialRobot(port, baud)
+    tracing = TracingRobot(low_level)
+    records: list[ServerRecord] = []
+    loop = asyncio.get_running_loop()
+    started_wall, started = time.perf_counter(), loop.time()
+    echo: _Echo | None = None
+    server_log = logging.getLogger("commanding_sensors.server")
+    if not quiet:
+        echo = _Echo()
+        server_log.addHandler(echo)
+        server_log.setLevel(logging.INFO)
+    try:
+        async with contextlib.AsyncExitStack() as stack:
+            if kind == "sim":
+                await stack.enter_async_context(sim)
+            else:
+                await stack.enter_async_context(low_level)
+            # Entered before the server, so it ends after it: the collector's stream
+            # closes when the server stops.
+            tasks = await stack.enter_async_context(asyncio.TaskGroup())
+            server = await stack.enter_async_context(Server(tracing, seed=seed))
+            tasks.create_task(_collect(server.subscribe(), records), name="trace-collector")
+            hub = await stack.enter_async_context(SensorHub(server))
+            roster = []
+            for reactor in experiment.clients(world):
+                client = hub.attach(reactor).client
+                roster.append(ClientEntry(name=client.name, id=client.id, priority=client.priority))
+            deadline = started + duration
+            next_progress = started + 5.0
+            while loop.time() < deadline:
+                await asyncio.sleep(min(0.25, deadline - loop.time()))
+                if progress and loop.time() >= next_progress:
+                    next_progress += 5.0
+                    print(f"... {loop.time() - started:.0f} of {duration:.0f} s", file=sys.stderr)
+                finished = experiment.finished
+                if finished is not None and kind == "sim" and finished(sim, world):
+                    break
+    finally:
+        if echo is not None:
+            server_log.removeHandler(echo)
+    sim_seconds = loop.time() - started
+    header = TraceHeader(
+        experiment=experiment.name,
+        seed=seed,
+        robot=robot,
+        world=world.spec,
+        clients=tuple(roster),
+        config={"duration": duration, "realtime": realtime, "sonar_noise": sonar_noise},
+    )
+    truth: list[BaseModel] = (
+        [r for r in sim.telemetry.records if r.kind in ("pose", "collision", "placed")]
+        if kind == "sim"
+        else []
+    )
+    everything: list[BaseModel] = [*truth, *tracing.readings, *records]
+    everything.sort(key=_time_of)
+    result = RunResult(
+        experiment=experiment,
+        seed=seed,
+        world=world,
+        trace=Trace(header, everything),
+        sim_seconds=sim_seconds,
+        wall_seconds=time.perf_counter() - started_wall,
+    )
+    result.failures = experiment.check(result)
+    return result
+
+
+async def _collect(stream: Subscription, records: list[ServerRecord]) -> None:
+    async for record in stream:
+        records.append(record)
+
+
+def _time_of(record: BaseModel) -> float:
+    if isinstance(record, Verdict):
+        return record.decided_at
+    value = getattr(record, "time", 0.0)
+    return float(value)
+
+
+def run_sync(experiment: Experiment, **options: Any) -> RunResult:
+    """:func:`run` on a new loop of the right time mode (virtual unless realtime)."""
+    realtime = bool(options.get("realtime", False))
+    if options.get("robot", "sim") != "sim":
+        realtime = options["realtime"] = True  # virtual time cannot wait for a wire
+    return clock.run(run(experiment, **options), realtime=realtime)
+
+
+def summary(result: RunResult) -> str:
+    lines = [
+        "",
+        f"== {result.experiment.name}: {result.experiment.title}",
+        f"seed {result.seed}; {result.sim_seconds:.1f} s of robot time in "
+        f"{result.wall_seconds:.2f} s of wall time",
+        f"distance travelled: {result.distance:.2f} m; collisions: {result.collisions}",
+    ]
+    for name, counts in result.verdict_counts().items():
+        lines.append(
+            f"  {name}: {counts['accepted']} accepted, {counts['rejected']} rejected"
+            + "".join(f", {counts[o]} {o}" for o in ("expired", "refused", "failed") if counts[o])
+        )
+    lines.append(
+        "result: success" if result.success else "result: FAILED: " + "; ".join(result.failures)
+    )
+    return "\n".join(lines)
+
+
+def _parser(experiment: Experiment) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=f"python -m examples.{experiment.name}", description=experiment.title
+    )
+    parser.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    parser.add_argument("--realtime", action="store_true", help="run with the wall clock")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help=f"robot seconds (default {experiment.duration:g})",
+    )
+    parser.add_argument("--robot", default="sim", help="sim (default) or serial:PORT[@BAUD]")
+    parser.add_argument("--plot", type=Path, default=None, help="figure path (PNG)")
+    parser.add_argument("--trace", type=Path, default=None, help="trace path (JSON lines)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out"),
+        help="folder for the default trace and figure (default ./out)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="only the summary")
+    parser.add_argument("--no-noise", action="store_true", help="turn sonar noise off")
+    return parser
+
+
+def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
+    """The command line of an experiment; returns the exit status (0: success)."""
+    args = _parser(experiment).parse_args(argv)
+    try:
+        parse_robot(args.robot)
+    except ValueError as error:
+        print(error, file=sys.stderr)
+        return 2
+    live = args.realtime and not args.quiet
+    if live and not os.environ.get("DISPLAY"):
+        print("no display: the live view is off; the trace and figure go to files", file=sys.stderr)
+    result = run_sync(
+        experiment,
+        seed=args.seed,
+        duration=args.duration,
+        robot=args.robot,
+        realtime=args.realtime,
+        sonar_noise=not args.no_noise,
+        quiet=args.quiet,
+        progress=args.realtime,
+    )
+    trace_path = args.trace or args.out / f"{experiment.name}-seed{args.seed}.jsonl"
+    result.trace_path = write_trace(trace_path, result.trace.header, result.trace.records)
+    plot_path = args.plot or trace_path.with_suffix(".png")
+    print(summary(result))
+    print(f"trace: {result.trace_path}")
+    try:
+        result.plot_path = plot_trace(result.trace, plot_path)
+        print(f"figure: {result.plot_path}")
+    except FiguresUnavailable as error:
+        print(f"figure: not drawn ({error})")
+    return 0 if result.success else 1
