@@ -50,6 +50,8 @@ __all__ = [
     "SonarLogicalSensor",
 ]
 
+RING_RADIUS = 0.25
+"""m from the body's centre to the sonar ring (the simulated LABMATE's)"""
 CLOSE = "c"
 FAR = "f"
 
@@ -116,19 +118,19 @@ class ReactionConfig(BaseModel):
     )
 
     frwd: GroupConfig = Field(
-        GroupConfig(sonars=_quadrant(21), infrared=(7, 0, 1), close=0.35, far=0.45),
+        GroupConfig(sonars=_quadrant(21), infrared=(7, 0, 1), close=0.45, far=0.55),
         alias="LS-FRWD",
     )
     bkwd: GroupConfig = Field(
-        GroupConfig(sonars=_quadrant(9), infrared=(3, 4, 5), close=0.35, far=0.45),
+        GroupConfig(sonars=_quadrant(9), infrared=(3, 4, 5), close=0.45, far=0.55),
         alias="LS-BKWD",
     )
     left: GroupConfig = Field(
-        GroupConfig(sonars=_quadrant(3), infrared=(1, 2, 3), close=0.85, far=0.9),
+        GroupConfig(sonars=_quadrant(3), infrared=(1, 2, 3), close=0.65, far=0.75),
         alias="LS-LEFT",
     )
     right: GroupConfig = Field(
-        GroupConfig(sonars=_quadrant(15), infrared=(5, 6, 7), close=0.85, far=0.9),
+        GroupConfig(sonars=_quadrant(15), infrared=(5, 6, 7), close=0.65, far=0.75),
         alias="LS-RIGHT",
     )
     stuck_scans: Annotated[int, Field(ge=2)] = 5
@@ -150,6 +152,25 @@ class ReactionConfig(BaseModel):
     @classmethod
     def from_toml(cls, path: str | Path) -> ReactionConfig:
         return cls.load(read_toml(path), str(path))
+
+    @classmethod
+    def for_corridor(cls, width: float, margin: float = 0.1, band: float = 0.05) -> ReactionConfig:
+        """The default front and rear, with side thresholds that keep a robot centred
+        in a corridor ``width`` m wide: a side is close once the robot is ``margin``
+        off the centre line (``close = width / 2 - ring radius - margin``), far
+        again ``band`` later."""
+        close = width / 2 - RING_RADIUS - margin
+        default = cls()
+        left = default.left.model_copy(update={"close": close, "far": close + band})
+        right = default.right.model_copy(update={"close": close, "far": close + band})
+        return cls.load(
+            {
+                **default.model_dump(by_alias=True),
+                "LS-LEFT": left.model_dump(),
+                "LS-RIGHT": right.model_dump(),
+            },
+            f"corridor of {width:g} m",
+        )
 
     def groups(self) -> dict[str, GroupConfig]:
         return {

@@ -1,0 +1,98 @@
+"""The goal seeker: a general controller that keeps turning the robot towards a
+goal location, from odometry.
+
+:Reads: the robot's state in each frame (odometry pose, motion).
+:Commands: at priority **5** (between collision avoidance, 1, and the navigator,
+    9): TURN-LEFT / TURN-RIGHT towards the goal when the bearing error exceeds
+    ``turn_above``, at most once every ``period`` seconds (so that collision
+    avoidance, which outranks it, gets the robot clear of a wall before it turns
+    back); STOP on every frame once within ``tolerance`` of the goal.
+
+The goal is in the odometry frame, which starts at the robot's pose at its last
+RESET; :func:`goal_in_odometry` converts a world goal for a robot starting at a
+known world pose.  The decision is the pure function :func:`steer`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..commands import Command
+from ..robot import Motion, Pose
+from ..sensing import Frame
+
+__all__ = ["PRIORITY", "GoalSeeker", "SeekerConfig", "goal_in_odometry", "steer"]
+
+PRIORITY = 5
+NAME = "Goal Seeker"
+
+
+class SeekerConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    tolerance: Annotated[float, Field(gt=0)] = 0.2
+    """m: closer than this to the goal is there (it stops the robot)"""
+    turn_above: Annotated[float, Field(gt=0, le=180)] = 20.0
+    """degrees of bearing error below which it does not turn"""
+    max_turn: Annotated[float, Field(gt=0, le=180)] = 45.0
+    """degrees: the largest turn it asks for at once"""
+    period: Annotated[float, Field(ge=0)] = 3.0
+    """s between two of its turns"""
+
+
+def goal_in_odometry(start: Pose, goal: tuple[float, float]) -> tuple[float, float]:
+    """A world goal in the odometry frame of a robot whose odometry is zero at the
+    world pose ``start``."""
+    dx, dy = goal[0] - start.x, goal[1] - start.y
+    c, s = math.cos(start.heading), math.sin(start.heading)
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def steer(pose: Pose, goal: tuple[float, float], config: SeekerConfig) -> tuple[str, float] | None:
+    """``("STOP", 0)`` at the goal, ``("TURN-LEFT" | "TURN-RIGHT", degrees)`` when
+    off course, ``None`` when on course."""
+    dx, dy = goal[0] - pose.x, goal[1] - pose.y
+    if math.hypot(dx, dy) < config.tolerance:
+        return "STOP", 0.0
+    error = math.degrees(math.remainder(math.atan2(dy, dx) - pose.heading, math.tau))
+    if abs(error) <= config.turn_above:
+        return None
+    angle = min(abs(error), config.max_turn)
+    return ("TURN-LEFT" if error > 0 else "TURN-RIGHT"), angle
+
+
+class GoalSeeker:
+    """``react(frame)``: towards ``goal`` (odometry frame)."""
+
+    def __init__(
+        self,
+        goal: tuple[float, float],
+        config: SeekerConfig | None = None,
+        name: str = NAME,
+        priority: int = PRIORITY,
+    ) -> None:
+        self.goal = goal
+        self.config = config or SeekerConfig()
+        self.name = name
+        self.priority = priority
+        self.reached = False
+        self._turned_at = -math.inf
+
+    def react(self, frame: Frame) -> Command | None:
+        state = frame.state
+        if state is None or state.motion is Motion.ROTATING:
+            return None
+        action = steer(state.pose, self.goal, self.config)
+        if action is None:
+            return None
+        name, angle = action
+        if name == "STOP":
+            self.reached = True
+            return Command.stop()
+        if state.motion is Motion.STOPPED or frame.time - self._turned_at < self.config.period:
+            return None
+        self._turned_at = frame.time
+        return Command.turn_left(angle) if name == "TURN-LEFT" else Command.turn_right(angle)
