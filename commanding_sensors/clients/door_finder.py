@@ -1,0 +1,270 @@
+"""The door finder: a commanding sensor that finds an open door in a hallway's side
+wall from the sonar readings and steers the robot through it.
+
+:Reads: each frame's sonar scan (the side sonars, 3..8 on the left and 15..20 on
+    the right) and the robot's state (odometry, motion).
+:Commands: at priority **5** (between collision avoidance and the navigator), once
+    a door is confirmed: GO-BKWD / GO-FRWD slowly until abeam of the door's
+    centre, STOP, TURN-LEFT / TURN-RIGHT towards it (to 90 degrees off the
+    hallway, in steps of ``max_turn``), then GO-FRWD for ``through_distance``.
+    Before a door is confirmed, and after passing one, it issues nothing.
+
+How a door is found (:class:`GapDetector`, pure, no server)
+-----------------------------------------------------------
+The hallway runs along the odometry's x axis (the heading at the last RESET).
+Each side's wall line is the running median of the side's perpendicular echoes.
+A side sonar whose reading is *deep* (farther than the wall could be along its
+cone, by ``depth``; no echo counts as deep) saw through the wall line: the part
+of the wall line its cone covers (the rays that could have echoed from the wall,
+within the sonar's critical angle) is open.  Open evidence is counted in 5 cm
+cells along x, at most once per scan.  A door is a run of cells each seen open in
+at least ``confirmations`` scans, between ``min_width`` and ``max_width`` long,
+reported once the robot is ``settle`` past its middle (so the run is complete).
+A reading at an odd moment (noise, a specular miss) marks a few cells once; it
+does not make a run of confirmed cells.  Scans fired while turning or with the
+heading more than ``max_heading`` off the hallway are not used.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections import deque
+from dataclasses import dataclass
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..commands import Command
+from ..robot import SONAR_COUNT, Motion, Pose, SonarScan, sonar_angles
+from ..sensing import Frame
+from ..sensors.sonar import RING_RADIUS
+
+__all__ = ["PRIORITY", "Door", "DoorFinder", "DoorFinderConfig", "GapDetector"]
+
+PRIORITY = 5
+NAME = "Door Finder"
+
+LEFT_SONARS = (3, 4, 5, 6, 7, 8)
+RIGHT_SONARS = (15, 16, 17, 18, 19, 20)
+_PERPENDICULAR = {1: (5, 6), -1: (17, 18)}
+_BEARINGS = sonar_angles(SONAR_COUNT)
+CELL = 0.05
+
+
+class DoorFinderConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    depth: Annotated[float, Field(gt=0)] = 0.6
+    """m beyond the wall for a reading to count as seeing through it"""
+    confirmations: Annotated[int, Field(ge=1)] = 3
+    min_width: Annotated[float, Field(gt=0)] = 0.6
+    max_width: Annotated[float, Field(gt=0)] = 2.5
+    settle: Annotated[float, Field(ge=0)] = 0.3
+    """m past a door's middle before it is reported"""
+    max_heading: Annotated[float, Field(gt=0, le=45)] = 12.0
+    """degrees off the hallway axis beyond which scans are not used"""
+    cone_half_width: Annotated[float, Field(gt=0, lt=90)] = 15.0
+    critical_angle: Annotated[float, Field(gt=0, le=90)] = 40.0
+    """the sonar model: a ray further than this from a surface's normal gets no echo"""
+    wall_samples: Annotated[int, Field(ge=1)] = 15
+    steer: bool = True
+    """False: only find doors (``doors``), never command"""
+    align_speed: Annotated[float, Field(gt=0)] = 0.1
+    align_tolerance: Annotated[float, Field(gt=0)] = 0.03
+    max_turn: Annotated[float, Field(gt=0, le=180)] = 45.0
+    """degrees per TURN towards the door (a long turn would look idle to the deadman)"""
+    turn_tolerance: Annotated[float, Field(gt=0)] = 3.0
+    through_speed: Annotated[float, Field(gt=0)] = 0.2
+    through_distance: Annotated[float, Field(gt=0)] = 1.8
+
+
+@dataclass(frozen=True, slots=True)
+class Door:
+    """A door found: ``side`` (``"left"`` / ``"right"`` of the hallway axis), the
+    x of its centre and its width as seen (odometry frame), the wall line's y."""
+
+    side: str
+    centre: float
+    width: float
+    wall: float
+    time: float
+
+
+class GapDetector:
+    """Finds doors in the side walls from successive scans (see the module doc)."""
+
+    def __init__(self, config: DoorFinderConfig | None = None) -> None:
+        self.config = config or DoorFinderConfig()
+        c = self.config
+        self._cone = math.radians(c.cone_half_width)
+        self._critical = math.radians(c.critical_angle)
+        self._walls: dict[int, deque[float]] = {
+            1: deque(maxlen=c.wall_samples),
+            -1: deque(maxlen=c.wall_samples),
+        }
+        self._open: dict[int, dict[int, int]] = {1: {}, -1: {}}
+        self.doors: list[Door] = []
+
+    def wall(self, side: int) -> float | None:
+        samples = self._walls[side]
+        return statistics.median(samples) if len(samples) >= 3 else None
+
+    def feed(self, scan: SonarScan, pose: Pose, time: float) -> list[Door]:
+        """Use one scan taken at odometry ``pose``; returns the doors newly found."""
+        if abs(math.degrees(pose.heading)) > self.config.max_heading:
+            return []
+        found: list[Door] = []
+        for side, sonars in ((1, LEFT_SONARS), (-1, RIGHT_SONARS)):
+            self._wall_samples(side, scan, pose)
+            wall = self.wall(side)
+            if wall is None:
+                continue
+            cells: set[int] = set()
+            for i in sonars:
+                footprint = self._open_footprint(side, i, scan.ranges[i], pose, wall)
+                if footprint is not None:
+                    lo, hi = footprint
+                    cells.update(range(math.ceil(lo / CELL), math.floor(hi / CELL) + 1))
+            counts = self._open[side]
+            for cell in cells:
+                counts[cell] = counts.get(cell, 0) + 1
+            found.extend(self._runs(side, pose.x, wall, time))
+        self.doors.extend(found)
+        return found
+
+    def _ring(self, i: int, pose: Pose) -> tuple[float, float, float]:
+        angle = pose.heading + _BEARINGS[i]
+        return (
+            pose.x + RING_RADIUS * math.cos(angle),
+            pose.y + RING_RADIUS * math.sin(angle),
+            angle,
+        )
+
+    def _wall_samples(self, side: int, scan: SonarScan, pose: Pose) -> None:
+        samples = self._walls[side]
+        for i in _PERPENDICULAR[side]:
+            r = scan.ranges[i]
+            if not math.isfinite(r):
+                continue
+            _, ring_y, _ = self._ring(i, pose)
+            estimate = ring_y + side * r
+            current = self.wall(side)
+            if current is None or abs(estimate - current) < self.config.depth:
+                samples.append(estimate)
+
+    def _open_footprint(
+        self, side: int, i: int, r: float, pose: Pose, wall: float
+    ) -> tuple[float, float] | None:
+        """The x interval of the wall line that sonar ``i`` saw open, if it did."""
+        ring_x, ring_y, angle = self._ring(i, pose)
+        perp = side * (wall - ring_y)
+        if perp <= 0:
+            return None
+        # incidence of the cone's axis on the wall
+        centre = math.remainder(angle - side * math.pi / 2, math.tau)
+        lo = max(centre - self._cone, -self._critical)
+        hi = min(centre + self._cone, self._critical)
+        if lo >= hi:
+            return None  # this sonar cannot echo from that wall at all
+        nearest = 0.0 if lo <= 0 <= hi else min(abs(lo), abs(hi))
+        if r <= perp / math.cos(nearest) + self.config.depth:
+            return None
+        x1, x2 = ring_x - side * perp * math.tan(lo), ring_x - side * perp * math.tan(hi)
+        return (x1, x2) if x1 <= x2 else (x2, x1)
+
+    def _runs(self, side: int, x: float, wall: float, time: float) -> list[Door]:
+        c = self.config
+        counts = self._open[side]
+        confirmed = sorted(cell for cell, n in counts.items() if n >= c.confirmations)
+        found: list[Door] = []
+        start = prev = None
+        for cell in [*confirmed, None]:
+            if cell is not None and prev is not None and cell == prev + 1:
+                prev = cell
+                continue
+            if start is not None and prev is not None:
+                lo, hi = start * CELL, (prev + 1) * CELL
+                width, middle = hi - lo, (lo + hi) / 2
+                if c.min_width <= width <= c.max_width and x >= middle + c.settle:
+                    door = Door("left" if side == 1 else "right", middle, width, wall, time)
+                    found.append(door)
+                    for k in range(start - 4, prev + 5):
+                        counts.pop(k, None)  # reported: do not find it again
+                    counts.update(dict.fromkeys(range(start - 4, prev + 5), -(10**9)))
+            start = prev = cell
+        return found
+
+
+class DoorFinder:
+    """``react(frame)``: finds doors (``doors``) and, if ``steer``, goes through
+    the first one it finds."""
+
+    def __init__(
+        self,
+        config: DoorFinderConfig | None = None,
+        name: str = NAME,
+        priority: int = PRIORITY,
+    ) -> None:
+        self.config = config or DoorFinderConfig()
+        self.detector = GapDetector(self.config)
+        self.name = name
+        self.priority = priority
+        self.phase = "search"
+        self.target: Door | None = None
+        self.passed = False
+        self._rotated_at = -1.0
+        self._through_from: Pose | None = None
+
+    @property
+    def doors(self) -> list[Door]:
+        return self.detector.doors
+
+    def react(self, frame: Frame) -> Command | None:
+        state, scan = frame.state, frame.sonar
+        if state is None:
+            return None
+        if state.motion is Motion.ROTATING:
+            self._rotated_at = frame.time
+        if self.phase == "search":
+            if scan is None or state.motion is Motion.ROTATING or scan.times[0] <= self._rotated_at:
+                return None
+            found = self.detector.feed(scan, scan.pose, frame.time)
+            if found and self.config.steer:
+                self.target = found[0]
+                self.phase = "align"
+            else:
+                return None
+        return self._steer(frame, state.pose, state.motion)
+
+    def _steer(self, frame: Frame, pose: Pose, motion: Motion) -> Command | None:
+        c, door = self.config, self.target
+        assert door is not None
+        if self.phase == "align":
+            error = pose.x - door.centre
+            if abs(error) > c.align_tolerance:
+                speed = c.align_speed
+                return Command.go_backward(speed) if error > 0 else Command.go_forward(speed)
+            self.phase = "stop"
+        if self.phase == "stop":
+            if motion is not Motion.STOPPED:
+                return Command.stop()
+            self.phase = "turn"
+        if self.phase == "turn":
+            if motion is Motion.ROTATING:
+                return None
+            goal = math.pi / 2 if door.side == "left" else -math.pi / 2
+            error = math.degrees(math.remainder(goal - pose.heading, math.tau))
+            if abs(error) > c.turn_tolerance:
+                angle = min(abs(error), c.max_turn)  # in steps: the server's deadman
+                return Command.turn_left(angle) if error > 0 else Command.turn_right(angle)
+            self.phase = "through"
+            self._through_from = pose
+        if self.phase == "through":
+            start = self._through_from
+            assert start is not None
+            if math.hypot(pose.x - start.x, pose.y - start.y) < c.through_distance:
+                return Command.go_forward(c.through_speed)
+            self.phase = "done"
+            self.passed = True
+        return None
