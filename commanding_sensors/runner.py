@@ -86,11 +86,27 @@ class RunResult:
 
     @property
     def true_path(self) -> list[Pose]:
+        """The true poses (simulator only; empty for a serial robot)."""
         return [p.true_pose for p in self.trace.of_kind("pose")]
 
     @property
+    def odometry_path(self) -> list[Pose]:
+        """The odometry of every state reading, in the world frame."""
+        x0, y0, h0 = self.world.start
+        c, s = math.cos(h0), math.sin(h0)
+        return [
+            Pose(x0 + c * x - s * y, y0 + s * x + c * y, h0 + h)
+            for x, y, h in (state.pose for state in self.trace.of_kind("state"))
+        ]
+
+    @property
+    def path(self) -> list[Pose]:
+        """The true path where it is known (the simulator), else the odometry path."""
+        return self.true_path or self.odometry_path
+
+    @property
     def distance(self) -> float:
-        path = self.true_path
+        path = self.path
         return sum(math.dist(a[:2], b[:2]) for a, b in itertools.pairwise(path))
 
     def verdict_counts(self) -> dict[str, Counter[str]]:

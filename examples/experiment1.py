@@ -26,15 +26,15 @@ CENTRE_BOUND = 0.4  # m: the largest allowed distance from the centre line
 
 
 def centre_deviation(result: RunResult) -> float:
-    """The largest distance of the true path from the centre line."""
-    return max((abs(p.y - CENTRE_Y) for p in result.true_path), default=0.0)
+    """The largest distance of the path from the centre line."""
+    return max((abs(p.y - CENTRE_Y) for p in result.path), default=0.0)
 
 
 def check(result: RunResult) -> list[str]:
     failures = []
     if result.collisions:
         failures.append(f"{result.collisions} collisions")
-    reached = max((p.x for p in result.true_path), default=0.0)
+    reached = max((p.x for p in result.path), default=0.0)
     if reached < END_X:
         failures.append(f"stopped at x = {reached:.2f} m, short of {END_X} m")
     if (deviation := centre_deviation(result)) > CENTRE_BOUND:
