@@ -41,20 +41,39 @@ def _pyplot() -> Any:
     return plt
 
 
+def _to_world(odo: np.ndarray, start: tuple[float, float, float]) -> np.ndarray:
+    x0, y0, h0 = start
+    c, s = math.cos(h0), math.sin(h0)
+    return np.column_stack(
+        (x0 + c * odo[:, 0] - s * odo[:, 1], y0 + s * odo[:, 0] + c * odo[:, 1], h0 + odo[:, 2])
+    )
+
+
 def _true_poses(trace: Trace) -> tuple[np.ndarray, np.ndarray]:
+    """Times and poses of the robot: the truth on the simulator; for a trace without
+    it (a serial robot), the odometry of the state readings in the world frame."""
     poses = trace.of_kind("pose")
-    times = np.array([p.time for p in poses], dtype=float)
-    xyh = np.array([p.true_pose for p in poses], dtype=float).reshape(-1, 3)
-    return times, xyh
+    if poses:
+        times = np.array([p.time for p in poses], dtype=float)
+        xyh = np.array([p.true_pose for p in poses], dtype=float).reshape(-1, 3)
+        return times, xyh
+    states = trace.of_kind("state")
+    times = np.array([s.time for s in states], dtype=float)
+    odo = np.array([s.pose for s in states], dtype=float).reshape(-1, 3)
+    world = trace.header.world
+    start = (
+        (world.start.x, world.start.y, math.radians(world.start.heading_deg))
+        if world
+        else (0.0, 0.0, 0.0)
+    )
+    return times, _to_world(odo, start)
 
 
 def world_frame_odometry(trace: Trace, world: World) -> np.ndarray:
     """The odometry path as ``(x, y)`` rows in the world frame (odometry starts at
     the origin of the start pose)."""
     odo = np.array([p.odometry for p in trace.of_kind("pose")], dtype=float).reshape(-1, 3)
-    x0, y0, h0 = world.start
-    c, s = math.cos(h0), math.sin(h0)
-    return np.column_stack((x0 + c * odo[:, 0] - s * odo[:, 1], y0 + s * odo[:, 0] + c * odo[:, 1]))
+    return _to_world(odo, world.start)[:, :2]
 
 
 def echo_points(trace: Trace) -> np.ndarray:
@@ -94,8 +113,16 @@ def plot_trace(trace: Trace, path: str | Path, title: str | None = None) -> Path
             echoes[:, 0], echoes[:, 1], s=2, color="tab:gray", alpha=0.4, label="sonar echoes"
         )
     times, xyh = _true_poses(trace)
+    truth = bool(trace.of_kind("pose"))
     if len(times):
-        ax.plot(xyh[:, 0], xyh[:, 1], color="tab:blue", linewidth=1.8, label="true path")
+        ax.plot(
+            xyh[:, 0],
+            xyh[:, 1],
+            color="tab:blue",
+            linewidth=1.8,
+            label="true path" if truth else "odometry (no truth over serial)",
+        )
+    if truth:
         odo = world_frame_odometry(trace, world)
         ax.plot(
             odo[:, 0],
@@ -105,6 +132,7 @@ def plot_trace(trace: Trace, path: str | Path, title: str | None = None) -> Path
             linestyle="--",
             label="odometry",
         )
+    if len(times):
         colours = plt.rcParams["axes.prop_cycle"].by_key()["color"][2:]
         names = [c.name for c in header.clients]
         shown: set[str] = set()
