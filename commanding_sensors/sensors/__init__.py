@@ -11,8 +11,8 @@ from .levels import (
     Measurement,
     Rule,
     Rules,
-    infrared,
-    sonar,
+    infrared_sensor,
+    sonar_sensor,
 )
 from .logical import (
     Classification,
@@ -56,6 +56,6 @@ __all__ = [
     "SensorFailed",
     "SonarLogicalSensor",
     "confidence",
-    "infrared",
-    "sonar",
+    "infrared_sensor",
+    "sonar_sensor",
 ]

@@ -11,7 +11,7 @@
 table given as data (:class:`LookupTable`) or an ordered list of condition ->
 action rules (:class:`Rules`), interchangeably::
 
-    near = IntelligentSensor("near-0", sonar(0), lambda m: m.value < 0.5)
+    near = IntelligentSensor("near-0", sonar_sensor(0), lambda m: m.value < 0.5)
     stop_if_near = CommandingSensor(
         "stopper", near, LookupTable({True: Command.stop(), False: None}), priority=2
     )
@@ -39,8 +39,8 @@ __all__ = [
     "Measurement",
     "Rule",
     "Rules",
-    "infrared",
-    "sonar",
+    "infrared_sensor",
+    "sonar_sensor",
 ]
 
 X = TypeVar("X")
@@ -81,7 +81,7 @@ class DumbSensor(Generic[R]):
         return f"DumbSensor({self.name!r})"
 
 
-def sonar(index: int) -> DumbSensor[Measurement]:
+def sonar_sensor(index: int) -> DumbSensor[Measurement]:
     """Sonar ``index`` of the ring as a dumb sensor (uncertainty 1 % of the reading)."""
 
     def read(frame: Frame) -> Measurement | None:
@@ -95,7 +95,7 @@ def sonar(index: int) -> DumbSensor[Measurement]:
     return DumbSensor(f"sonar {index}", read)
 
 
-def infrared(index: int) -> DumbSensor[Measurement]:
+def infrared_sensor(index: int) -> DumbSensor[Measurement]:
     """Infrared sensor ``index`` as a dumb sensor."""
 
     def read(frame: Frame) -> Measurement | None:
