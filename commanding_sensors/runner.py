@@ -20,7 +20,6 @@ import contextlib
 import itertools
 import logging
 import math
-import os
 import sys
 import time
 from collections import Counter
@@ -34,6 +33,7 @@ from pydantic import BaseModel
 from . import clock
 from .commands import Outcome, Verdict
 from .figures import FiguresUnavailable, plot_trace
+from .live import LiveView, open_live_view
 from .robot import Pose, Robot
 from .sensing import Reactor, SensorHub
 from .server import Server, ServerRecord, Subscription
@@ -172,6 +172,7 @@ async def run(
     sonar_noise: bool = True,
     quiet: bool = True,
     progress: bool = False,
+    live: bool = False,
 ) -> RunResult:
     """Run ``experiment`` once (inside a running loop of the right time mode)."""
     world = World.from_toml(experiment.world)
@@ -213,6 +214,18 @@ async def run(
             for reactor in experiment.clients(world):
                 client = hub.attach(reactor).client
                 roster.append(ClientEntry(name=client.name, id=client.id, priority=client.priority))
+            view: LiveView | str | None = open_live_view(world) if live else None
+            if isinstance(view, str):
+                print(f"live view off ({view}); the trace and figure go to files", file=sys.stderr)
+            elif view is not None:
+                watched = LiveView.run(
+                    view,
+                    pose=lambda: sim.true_pose if kind == "sim" else _odometry(server),
+                    scan=lambda: hub.latest.sonar if hub.latest is not None else None,
+                    active=lambda: server.active_client,
+                )
+                live_task = tasks.create_task(watched, name="live-view")
+                stack.callback(live_task.cancel)
             deadline = started + duration
             next_progress = started + 5.0
             while loop.time() < deadline:
@@ -252,6 +265,10 @@ async def run(
     )
     result.failures = experiment.check(result)
     return result
+
+
+def _odometry(server: Server) -> Pose:
+    return server.state.pose if server.state is not None else Pose(0.0, 0.0, 0.0)
 
 
 async def _collect(stream: Subscription, records: list[ServerRecord]) -> None:
@@ -327,9 +344,6 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
     except ValueError as error:
         print(error, file=sys.stderr)
         return 2
-    live = args.realtime and not args.quiet
-    if live and not os.environ.get("DISPLAY"):
-        print("no display: the live view is off; the trace and figure go to files", file=sys.stderr)
     result = run_sync(
         experiment,
         seed=args.seed,
@@ -339,6 +353,7 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
         sonar_noise=not args.no_noise,
         quiet=args.quiet,
         progress=args.realtime,
+        live=args.realtime and not args.quiet,
     )
     trace_path = args.trace or args.out / f"{experiment.name}-seed{args.seed}.jsonl"
     result.trace_path = write_trace(trace_path, result.trace.header, result.trace.records)
