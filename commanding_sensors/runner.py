@@ -339,6 +339,9 @@ def _parser(experiment: Experiment) -> argparse.ArgumentParser:
 def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
     """The command line of an experiment; returns the exit status (0: success)."""
     args = _parser(experiment).parse_args(argv)
+    logging.basicConfig(
+        level=logging.ERROR if args.quiet else logging.WARNING, format="%(message)s"
+    )
     try:
         parse_robot(args.robot)
     except ValueError as error:
