@@ -195,7 +195,7 @@ class AvoidanceConfig(BaseModel):
 
     turn_angle: Annotated[float, Field(gt=0, le=180)] = 20.0
     """degrees per TURN-LEFT / TURN-RIGHT when the way ahead is blocked"""
-    shift_angle: Annotated[float, Field(gt=0, le=90)] = 15.0
+    shift_angle: Annotated[float, Field(gt=0, le=90)] = 12.0
     """degrees of the two turns of a shift (see the module's docstring)"""
     return_fraction: Annotated[float, Field(gt=0, le=1)] = 0.8
     """the turn back of a shift is this fraction of the first turn: the rest steers
