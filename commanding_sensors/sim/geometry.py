@@ -7,9 +7,11 @@ segment ``a -> b`` at ``o + t d`` with ``0 <= t <= tmax``.  Sonar and infrared r
 have unit directions (``t`` is a distance in metres); a body edge is a ray whose
 direction is the edge vector and whose ``tmax`` is 1.
 
-The caster writes the crossings of all rays with all candidate segments as three
-small matrix products (homogeneous coordinates), so that a full sonar ring against
-fifty segments is a handful of numpy calls.
+The caster writes the crossings of all rays with all candidate segments as one
+matrix product: each ray is a row ``[ox, oy, dx, dy, cross(d, o), 1]`` and each
+candidate set carries, once, the matrix that turns those rows into the four cross
+products a crossing needs (see :class:`Candidates`), so that a full sonar ring
+against fifty segments is a handful of numpy calls.
 """
 
 from __future__ import annotations
@@ -26,11 +28,12 @@ IntArray = NDArray[np.intp]
 _PARALLEL = 1e-12
 """Below this |cross(d, e)| a ray and a segment count as parallel (no crossing)."""
 _TINY = 1e-280
+"""Added to every ``cross(d, e)``: changes no nonzero value, makes an exact zero tiny
+(so an exactly parallel pair has a huge ray parameter instead of a division by 0)."""
 _PENALTY = 1e300
-_MISS = 1e200
+"""Added to the ray parameter of a crossing outside its segment: it never wins."""
 _ONE_PASS = 64
 """Up to this many candidate segments, :func:`cast_banded` casts in one pass."""
-"""Ray parameters this large are not crossings (parallel pairs, penalised ones)."""
 
 
 @dataclass(frozen=True)
@@ -67,26 +70,34 @@ class Segments:
 class Candidates:
     """A subset of segments, laid out for :func:`cast`.
 
-    ``n`` is ``[ey; -ex; 0]`` and ``na`` is ``[-ey, ex, k]`` with
-    ``k = cross(a, e)``, so that ``cross(a - o, e) = [o, 1] @ na`` and
-    ``cross(d, e) = d @ n[:2]``; ``a1`` is ``[ax; ay; 1]``.
+    ``block`` is a stack of four ``(6, m)`` matrices: a ray row ``[ox, oy, dx, dy, c,
+    1]`` (with ``c = cross(d, o)``) times ``block[k]`` gives, for each of the ``m``
+    segments ``a -> b`` (``e = b - a``):
+
+    - ``cross(d, e)`` (plus :data:`_TINY`), the denominator;
+    - ``cross(a - o, e)``, so that the ray parameter is ``t = cross(a - o, e) / cross(d, e)``;
+    - ``cross(a - o, d)`` and ``cross(d, b - o)``: the ray's line separates ``a``
+      from ``b`` (the crossing lies on the segment, ends included) exactly when
+      these two do not have strictly opposite signs.
     """
 
     index: IntArray
-    n: FloatArray
-    na: FloatArray
-    a1: FloatArray
+    block: FloatArray
     normals: FloatArray
 
     @classmethod
     def of(cls, segments: Segments, index: IntArray) -> Candidates:
         a = segments.a[index]
+        b = segments.b[index]
         e = segments.e[index]
-        k = a[:, 0] * e[:, 1] - a[:, 1] * e[:, 0]
-        n = np.stack([e[:, 1], -e[:, 0]])
-        na = np.stack([-e[:, 1], e[:, 0], k])
-        a1 = np.stack([a[:, 0], a[:, 1], np.ones(len(index))])
-        return cls(index, n, na, a1, segments.normals[index])
+        block = np.zeros((4, 6, len(index)))
+        ax, ay, bx, by, ex, ey = a[:, 0], a[:, 1], b[:, 0], b[:, 1], e[:, 0], e[:, 1]
+        # rows: ox, oy, dx, dy, c = cross(d, o), 1
+        block[0, 2], block[0, 3], block[0, 5] = ey, -ex, _TINY  # cross(d, e)
+        block[1, 0], block[1, 1], block[1, 5] = -ey, ex, ax * ey - ay * ex  # cross(a - o, e)
+        block[2, 2], block[2, 3], block[2, 4] = -ay, ax, 1.0  # cross(a - o, d)
+        block[3, 2], block[3, 3], block[3, 4] = by, -bx, -1.0  # cross(d, b - o)
+        return cls(index, block, segments.normals[index])
 
     def __len__(self) -> int:
         return len(self.index)
@@ -131,55 +142,32 @@ def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> Float
     return np.asarray(np.hypot(closest[:, 0] - p[0], closest[:, 1] - p[1]))
 
 
-@dataclass(frozen=True)
 class Rays:
-    """Rays in the homogeneous layout :func:`cast` works on: ``o1 = [ox, oy, 1]``,
-    ``d = [dx, dy]``, ``dperp = [dy, -dx, cross(d, o)]``, and ``tmax``."""
+    """Rays in the layout :func:`cast` works on: one row ``[ox, oy, dx, dy,
+    cross(d, o), 1]`` per ray (``rows``, ``(R, 6)``), and ``tmax`` (with its bit
+    patterns, ``limit``, for the caster's last test)."""
 
-    o1: FloatArray
-    d: FloatArray
-    dperp: FloatArray
-    tmax: FloatArray
+    __slots__ = ("limit", "rows", "tmax")
+
+    def __init__(self, rows: FloatArray, tmax: FloatArray) -> None:
+        self.rows = rows
+        self.tmax = tmax
+        self.limit: NDArray[np.uint64] = tmax.view(np.uint64)
 
     @classmethod
     def of(cls, origins: FloatArray, dirs: FloatArray, tmax: FloatArray) -> Rays:
-        count = len(origins)
-        o1 = np.empty((count, 3))
-        o1[:, :2] = origins
-        o1[:, 2] = 1.0
-        dperp = np.empty((count, 3))
-        dperp[:, 0] = dirs[:, 1]
-        dperp[:, 1] = -dirs[:, 0]
-        dperp[:, 2] = dirs[:, 0] * origins[:, 1] - dirs[:, 1] * origins[:, 0]
-        return cls(o1, np.ascontiguousarray(dirs, dtype=np.float64), dperp, tmax)
+        rows = np.empty((len(origins), 6))
+        rows[:, 0:2] = origins
+        rows[:, 2:4] = dirs
+        rows[:, 4] = dirs[:, 0] * origins[:, 1] - dirs[:, 1] * origins[:, 0]
+        rows[:, 5] = 1.0
+        return cls(rows, np.ascontiguousarray(tmax, dtype=np.float64))
 
     def __len__(self) -> int:
         return len(self.tmax)
 
     def subset(self, index: IntArray) -> Rays:
-        return Rays(self.o1[index], self.d[index], self.dperp[index], self.tmax[index])
-
-
-def pose_matrices(poses: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """For robot poses ``(P, 3)``: matrices ``A (P,3,3)``, ``Rt (P,2,2)``,
-    ``B (P,3,3)`` that carry robot-frame rays to the world frame by right
-    multiplication: ``o1 @ A``, ``d @ Rt``, ``dperp @ B``."""
-    x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
-    c, s = np.cos(th), np.sin(th)
-    count = len(poses)
-    a = np.zeros((count, 3, 3))
-    a[:, 0, 0] = c
-    a[:, 0, 1] = s
-    a[:, 1, 0] = -s
-    a[:, 1, 1] = c
-    b = a.copy()
-    a[:, 2, 0] = x
-    a[:, 2, 1] = y
-    a[:, 2, 2] = 1.0
-    b[:, 0, 2] = -(c * x + s * y)
-    b[:, 1, 2] = s * x - c * y
-    b[:, 2, 2] = 1.0
-    return a, np.ascontiguousarray(a[:, :2, :2]), b
+        return Rays(self.rows[index], self.tmax[index])
 
 
 def cast(rays: Rays, cand: Candidates) -> tuple[FloatArray, IntArray]:
@@ -188,34 +176,67 @@ def cast(rays: Rays, cand: Candidates) -> tuple[FloatArray, IntArray]:
     Returns ``(t, hit)``: ``t[r]`` is the ray parameter of the nearest crossing
     (``inf`` when none within ``tmax[r]``) and ``hit[r]`` the world index of the
     crossed segment (meaningless where ``t`` is ``inf``).
-
-    The hot path avoids masked assignment and ``np.where`` (both slow on large
-    boolean masks): a crossing outside the segment or behind the ray is pushed out
-    of the minimum by adding a huge penalty.  An exactly parallel pair gets a tiny
-    denominator instead of zero, so its parameters are huge and never win.
     """
-    count = len(rays)
-    if len(cand) == 0:
-        return np.full(count, np.inf), np.zeros(count, dtype=np.intp)
-    denom = rays.d @ cand.n  # cross(d, e)
-    denom += _TINY  # changes no nonzero value; makes an exact zero tiny
-    t = rays.o1 @ cand.na  # cross(a - o, e)
+    t, hit, _ = _cast(rays, cand, False)
+    return t, hit
+
+
+def cast_distance(rays: Rays, cand: Candidates) -> FloatArray:
+    """The ``t`` of :func:`cast` alone (no argmin and gather: cheaper for the
+    sensors that need no hit segment)."""
+    if len(cand.index) == 0:
+        return np.full(len(rays.tmax), np.inf)
+    best: FloatArray = _penalised(rays, cand)[0].view(np.uint64).min(axis=1).view(np.float64)
+    best[best.view(np.uint64) > rays.limit] = np.inf
+    return best
+
+
+def _penalised(rays: Rays, cand: Candidates) -> tuple[FloatArray, FloatArray]:
+    """The ``(R, m)`` ray parameters of every ray-segment pair, a crossing outside
+    its segment penalised (see :func:`_cast`), and the denominators ``cross(d, e)``."""
+    denom, t, side, flag = np.matmul(rays.rows, cand.block)  # four (R, m) blocks
     t /= denom
-    u = rays.dperp @ cand.a1  # cross(a - o, d)
-    u /= denom
-    outside = (t < 0.0) | (u < 0.0) | (u > 1.0)
-    t += outside * _PENALTY
-    hit = np.argmin(t, axis=1)
-    best = t[np.arange(count), hit]
-    best[(best > rays.tmax) | (best >= _MISS)] = np.inf
-    return best, cand.index[hit]
+    side *= flag  # < 0: a and b strictly on the same side of the ray's line
+    np.less(side, 0.0, out=flag, casting="unsafe")  # 1.0 where outside the segment
+    flag *= _PENALTY
+    t += flag  # also turns -0.0 into 0.0 (a crossing at the origin)
+    return t, denom
+
+
+def _cast(rays: Rays, cand: Candidates, denoms: bool) -> tuple[FloatArray, IntArray, FloatArray]:
+    """:func:`cast`, and with ``denoms`` also ``cross(d, e)`` of each ray with the
+    segment it hit (else an empty array).
+
+    One matrix product gives the four cross products of every ray-segment pair
+    (see :class:`Candidates`).  The hot path avoids masked assignment and
+    ``np.where`` (both slow on large boolean masks): a crossing outside its segment
+    is pushed out of the minimum by adding a huge penalty, and a crossing behind
+    the ray (``t < 0``) by taking the minimum over the bit patterns of ``t`` read as
+    unsigned integers: non-negative doubles order like their bit patterns, and every
+    negative one (sign bit set) reads larger than any of them.  An exactly parallel
+    pair has a tiny denominator, so its parameter is huge and never wins.
+    """
+    count = len(rays.tmax)
+    if len(cand.index) == 0:
+        return np.full(count, np.inf), np.zeros(count, dtype=np.intp), np.ones(count)
+    t, denom = _penalised(rays, cand)
+    hit = t.view(np.uint64).argmin(axis=1)
+    rows = np.arange(count)
+    best = t[rows, hit]
+    best[best.view(np.uint64) > rays.limit] = np.inf  # behind, penalised or too far
+    return best, cand.index[hit], denom[rows, hit] if denoms else _EMPTY
+
+
+_EMPTY = np.zeros(0)
 
 
 def cast_banded(
     rays: Rays, near: Candidates, far: Candidates, settled: float
-) -> tuple[FloatArray, IntArray]:
+) -> tuple[FloatArray, IntArray, FloatArray]:
     """:func:`cast` in two passes: every ray against the ``near`` segments, then only
     the rays that found nothing closer than ``settled`` against the ``far`` ones.
+    Also returns ``cross(d, e)`` of each ray with the segment it hit (for the
+    incidence: ``|cos| = |cross(d, e)| / |e|`` for a unit ``d``).
 
     Correct when every segment missing from ``near`` is farther than ``settled``
     from every ray origin (the caller picks ``settled`` so): a crossing found at
@@ -223,23 +244,15 @@ def cast_banded(
     one pass against it is cheaper, and that is what happens.
     """
     if len(far) <= _ONE_PASS:
-        return cast(rays, far)
-    t, hit = cast(rays, near)
+        return _cast(rays, far, True)
+    t, hit, denom = _cast(rays, near, True)
     open_rays = np.flatnonzero(t > settled)
     if len(open_rays):
-        t2, hit2 = cast(rays.subset(open_rays), far)
+        t2, hit2, denom2 = _cast(rays.subset(open_rays), far, True)
         t[open_rays] = t2
         hit[open_rays] = hit2
-    return t, hit
-
-
-def incidence_cos(dirs: FloatArray, hit: IntArray, segments: Segments) -> FloatArray:
-    """``|cos|`` of the angle between each unit ray and the normal of the segment it
-    hit (``hit``: world indices, as :func:`cast` returns them)."""
-    if len(segments) == 0:
-        return np.ones(len(dirs))
-    normals = segments.normals[hit]
-    return np.asarray(np.abs(dirs[:, 0] * normals[:, 0] + dirs[:, 1] * normals[:, 1]))
+        denom[open_rays] = denom2
+    return t, hit, denom
 
 
 def rotate(points: FloatArray, x: float, y: float, heading: float) -> FloatArray:
@@ -265,10 +278,9 @@ def polygon_overlaps(corners: FloatArray, segments: Segments) -> IntArray:
         return np.zeros(0, dtype=np.intp)
     edges = np.roll(corners, -1, axis=0) - corners
     cand = Candidates.of(segments, np.arange(len(segments), dtype=np.intp))
-    rays = Rays.of(corners, edges, np.ones(len(corners)))
-    denom = rays.d @ cand.n
-    num_t = rays.o1 @ cand.na
-    num_u = rays.dperp @ cand.a1
+    denom, num_t, num_u, _ = np.matmul(
+        Rays.of(corners, edges, np.ones(len(corners))).rows, cand.block
+    )
     sign = np.sign(denom)
     num_t, num_u, denom = num_t * sign, num_u * sign, np.abs(denom)
     crossing = (denom > _PARALLEL) & (num_u >= 0) & (num_u <= denom) & (num_t >= 0)

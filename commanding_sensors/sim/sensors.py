@@ -19,7 +19,7 @@ from the front-left half of the front; each is pressed while a wall is within
 from __future__ import annotations
 
 import math
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,8 +33,7 @@ from .geometry import (
     SegmentGrid,
     cast,
     cast_banded,
-    incidence_cos,
-    pose_matrices,
+    cast_distance,
     rectangle,
 )
 from .kinematics import DriveConfig
@@ -124,42 +123,42 @@ class Sensors:
         self.sonar = sonar
         self.infrared = infrared
         self.bumper = bumpers
-        # Sonar rays in the robot frame: origins on the ring, angles per cone.
+        # Sonar rays in the robot frame: origins on the ring, angles per cone.  Laid
+        # out ray-in-cone major, ``(rays per cone, 24)``: ray ``j`` of sonar ``k`` is
+        # ray ``j * 24 + k``, so that sonar ``k``'s pose broadcasts along axis 0.
         bearings = np.array(sonar_angles(SONAR_COUNT))
         spread = _spread(sonar.half_width_deg, sonar.rays_per_cone)
         self._sonar_n = len(spread)
-        self._sonar_angles = (bearings[:, None] + spread[None, :]).ravel()
-        ring = sonar.ring_radius * np.stack([np.cos(bearings), np.sin(bearings)], axis=1)
-        angles = self._sonar_angles
-        self._sonar_rays = _local_rays(
-            np.repeat(ring, self._sonar_n, axis=0),
-            np.stack([np.cos(angles), np.sin(angles)], axis=1),
-            np.full(len(angles), sonar.max_range * 1.05),
-            groups=SONAR_COUNT,
+        self._sonar_rays = _LocalRays(
+            sonar.ring_radius * np.exp(1j * bearings),
+            np.exp(1j * (spread[:, None] + bearings[None, :])),
+            sonar.max_range * 1.05,
         )
         self._sonar_reach = sonar.max_range * 1.05 + sonar.ring_radius + _RING_TRAVEL
         self._sonar_settled = _NEAR_BAND - sonar.ring_radius - _RING_TRAVEL
-        self._cos_critical = math.cos(math.radians(sonar.critical_angle_deg))
+        # Specular: no echo where |cos(incidence)| = |cross(d, e)| / |e| is under
+        # cos(critical angle), i.e. where |cross(d, e)| is under this, per segment.
+        e = grid.segments.e
+        self._specular_below = math.cos(math.radians(sonar.critical_angle_deg)) * np.hypot(
+            e[:, 0], e[:, 1]
+        )
         # Infrared rays: from the body edge.
         ir_bearings = np.radians(np.array(infrared.bearings_deg))
         ir_spread = _spread(infrared.half_width_deg, infrared.rays)
         self._ir_n = len(ir_spread)
         self._ir_count = len(ir_bearings)
         self._ir_angles = (ir_bearings[:, None] + ir_spread[None, :]).ravel()
-        edge = np.array([_edge_point(b, drive.length, drive.width) for b in ir_bearings])
-        angles = self._ir_angles
-        self._ir_rays = _local_rays(
-            np.repeat(edge.reshape(-1, 2), self._ir_n, axis=0),
-            np.stack([np.cos(angles), np.sin(angles)], axis=1),
-            np.full(len(angles), infrared.max_range * 1.05),
+        edge = np.array([complex(*_edge_point(b, drive.length, drive.width)) for b in ir_bearings])
+        self._ir_rays = _LocalRays(
+            np.repeat(edge, self._ir_n), np.exp(1j * self._ir_angles), infrared.max_range * 1.05
         )
         self._ir_reach = float(np.hypot(drive.length, drive.width)) / 2 + infrared.max_range + 0.1
         # The body: four edges, and the bumper probes.
         corners = rectangle(drive.length, drive.width)
-        self._edges = _local_rays(corners, np.roll(corners, -1, axis=0) - corners, np.ones(4))
+        self._edges = _LocalRays.of(corners, np.roll(corners, -1, axis=0) - corners, 1.0)
         self._body_reach = float(np.hypot(drive.length, drive.width)) / 2 + 0.1
         origins, dirs = self._bumper_probes(drive.length, drive.width)
-        self._probes = _local_rays(origins, dirs, np.full(len(origins), bumpers.margin))
+        self._probes = _LocalRays.of(origins, dirs, bumpers.margin)
         self._probes_per_bumper = len(origins) // BUMPER_COUNT
 
     @staticmethod
@@ -192,38 +191,41 @@ class Sensors:
     def sonar_ranges(self, poses: FloatArray, rng: np.random.Generator | None) -> FloatArray:
         """The ring's 24 readings; ``poses[k]`` is the true pose when sonar ``k``
         fired (``(24, 3)``), ``rng`` draws the noise (``None``: no noise)."""
-        n = self._sonar_n
-        rays = _to_world(self._sonar_rays, poses)
+        rays = self._sonar_rays.at(poses[:, 0] + 1j * poses[:, 1], np.exp(1j * poses[:, 2]))
         x0, y0 = float(poses[0, 0]), float(poses[0, 1])
         near = self.grid.near(x0, y0, _NEAR_BAND)
         far = self.grid.near(x0, y0, self._sonar_reach)
-        t, hit = cast_banded(rays, near, far, self._sonar_settled)
-        if self.sonar.specular:
-            t[incidence_cos(rays.d, hit, self.grid.segments) < self._cos_critical] = np.inf
-        ranges = t.reshape(SONAR_COUNT, n).min(axis=1)
+        t, hit, denom = cast_banded(rays, near, far, self._sonar_settled)
+        if self.sonar.specular and len(far):
+            np.abs(denom, out=denom)
+            t[denom < self._specular_below[hit]] = np.inf
+        ranges: FloatArray = t.reshape(self._sonar_n, SONAR_COUNT).min(axis=0)
         if rng is not None:
             draws = rng.standard_normal(SONAR_COUNT)
             if self.sonar.noise > 0:
-                ranges = ranges * (1.0 + self.sonar.noise * draws)
-        ranges = np.maximum(ranges, self.sonar.min_range)
+                draws *= self.sonar.noise
+                draws += 1.0
+                ranges *= draws
+        np.maximum(ranges, self.sonar.min_range, out=ranges)
         ranges[ranges > self.sonar.max_range] = np.inf
-        return np.asarray(ranges, dtype=np.float64)
+        return ranges
 
     # -- infrared ----------------------------------------------------------------
 
     def infrared_ranges(
         self, x: float, y: float, heading: float, rng: np.random.Generator | None
     ) -> FloatArray:
-        rays = _at_pose(self._ir_rays, x, y, heading)
-        t, _ = cast(rays, self.grid.near(x, y, self._ir_reach))
-        ranges = t.reshape(self._ir_count, self._ir_n).min(axis=1)
+        rays = self._ir_rays.at_pose(x, y, heading)
+        t = cast_distance(rays, self.grid.near(x, y, self._ir_reach))
+        ranges = t if self._ir_n == 1 else t.reshape(self._ir_count, self._ir_n).min(axis=1)
         if rng is not None:
             draws = rng.standard_normal(self._ir_count)
             if self.infrared.noise > 0:
-                ranges = ranges + self.infrared.noise * draws
-        ranges = np.maximum(ranges, self.infrared.min_range)
+                draws *= self.infrared.noise
+                ranges += draws
+        np.maximum(ranges, self.infrared.min_range, out=ranges)
         ranges[ranges > self.infrared.max_range] = np.inf
-        return np.asarray(ranges, dtype=np.float64)
+        return ranges
 
     # -- body --------------------------------------------------------------------
 
@@ -235,45 +237,44 @@ class Sensors:
         cand = self._near_body(x, y)
         if len(cand) == 0:
             return np.zeros(0, dtype=np.intp)
-        t, hit = cast(_at_pose(self._edges, x, y, heading), cand)
+        t, hit = cast(self._edges.at_pose(x, y, heading), cand)
         return np.asarray(hit[np.isfinite(t)])
 
     def bumpers(self, x: float, y: float, heading: float) -> NDArray[np.bool_]:
         """Which of the eight bumpers touch a wall at this pose."""
         cand = self.grid.near(x, y, self._body_reach + self.bumper.margin)
-        t, _ = cast(_at_pose(self._probes, x, y, heading), cand)
+        t = cast_distance(self._probes.at_pose(x, y, heading), cand)
         return np.asarray(np.isfinite(t).reshape(BUMPER_COUNT, self._probes_per_bumper).any(axis=1))
 
 
-def _local_rays(origins: FloatArray, dirs: FloatArray, tmax: FloatArray, groups: int = 1) -> Rays:
-    """Robot-frame rays, shaped ``(groups, rays per group, k)`` for :func:`_to_world`."""
-    rays = Rays.of(origins, dirs, tmax)
-    per = len(rays) // groups
-    return Rays(
-        rays.o1.reshape(groups, per, 3),
-        rays.d.reshape(groups, per, 2),
-        rays.dperp.reshape(groups, per, 3),
-        tmax,
-    )
+class _LocalRays:
+    """Rays in the robot frame, as complex numbers: origins ``o`` and unit (or edge)
+    directions ``d``; ``o`` broadcasts against ``d`` (the sonar ring: one origin per
+    sonar, ``d`` shaped ``(rays per cone, 24)``).  Placing them at a pose
+    ``(p, r = e^(i heading))`` is ``p + r o`` and ``r d``: a few complex products."""
 
+    def __init__(self, o: NDArray[Any], d: NDArray[Any], tmax: float) -> None:
+        self.o = np.asarray(o, dtype=np.complex128)
+        self.d = np.asarray(d, dtype=np.complex128)
+        self.shape = d.shape
+        self.tmax = np.full(d.size, tmax)
 
-def _to_world(local: Rays, poses: FloatArray) -> Rays:
-    """Robot-frame rays (``groups`` of them) to the world, group ``g`` at ``poses[g]``:
-    three batched matrix products."""
-    a, rt, b = pose_matrices(poses)
-    count = len(local.tmax)
-    return Rays(
-        np.matmul(local.o1, a).reshape(count, 3),
-        np.matmul(local.d, rt).reshape(count, 2),
-        np.matmul(local.dperp, b).reshape(count, 3),
-        local.tmax,
-    )
+    @classmethod
+    def of(cls, origins: FloatArray, dirs: FloatArray, tmax: float) -> _LocalRays:
+        return cls(origins[:, 0] + 1j * origins[:, 1], dirs[:, 0] + 1j * dirs[:, 1], tmax)
 
+    def at(self, p: complex | NDArray[np.complex128], r: complex | NDArray[np.complex128]) -> Rays:
+        """The rays in the world, from the body centre(s) ``p`` turned by ``r``
+        (``r`` and ``p`` broadcast against the origins)."""
+        rows = np.empty((*self.shape, 6))
+        pairs = rows.view(np.complex128)  # [ox + i oy, dx + i dy, c + i]
+        o = self.o * r
+        o += p
+        pairs[..., 0] = o
+        d = np.multiply(self.d, r, out=pairs[..., 1])
+        rows[..., 4] = (d.conjugate() * o).imag  # cross(d, o)
+        rows[..., 5] = 1.0
+        return Rays(rows.reshape(-1, 6), self.tmax)
 
-def _at_pose(local: Rays, x: float, y: float, heading: float) -> Rays:
-    """:func:`_to_world` for one pose, with the matrices built from Python floats
-    (cheaper than numpy for a single 3 x 3)."""
-    c, s = math.cos(heading), math.sin(heading)
-    a = np.array([[c, s, 0.0], [-s, c, 0.0], [x, y, 1.0]])
-    b = np.array([[c, s, -(c * x + s * y)], [-s, c, s * x - c * y], [0.0, 0.0, 1.0]])
-    return Rays(local.o1[0] @ a, local.d[0] @ a[:2, :2], local.dperp[0] @ b, local.tmax)
+    def at_pose(self, x: float, y: float, heading: float) -> Rays:
+        return self.at(complex(x, y), complex(math.cos(heading), math.sin(heading)))
