@@ -443,7 +443,10 @@ class Server:
             if task is not None:
                 task.cancel()
         try:
-            await self._tasks.__aexit__(exc_type, exc, tb)  # type: ignore[arg-type]
+            # The body's own exception is not the task group's: passing it in would
+            # come back wrapped in an ExceptionGroup.  Our tasks are cancelled, so
+            # the group only waits for them and re-raises what they raised.
+            await self._tasks.__aexit__(None, None, None)
         finally:
             await self._robot_stop("server stopping")
             self._notice("stop")

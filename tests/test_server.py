@@ -454,3 +454,30 @@ async def test_submitting_before_start_raises_at_once() -> None:
     client = server.connect("early")
     with pytest.raises(ServerStopped):
         await asyncio.wait_for(client.submit(Command.stop()), timeout=1.0)
+
+
+async def test_an_error_in_the_body_comes_out_as_itself_and_the_robot_stops() -> None:
+    robot = RecordingRobot()
+    with pytest.raises(ZeroDivisionError):
+        async with Server(robot) as server:
+            await server.connect("nav").submit(Command.go_forward(0.2))
+            1 / 0  # noqa: B018
+    assert robot.motion is Motion.STOPPED
+
+
+async def test_cancelling_the_body_cancels_the_server_cleanly() -> None:
+    robot = RecordingRobot()
+    started = asyncio.Event()
+
+    async def body() -> None:
+        async with Server(robot) as server:
+            await server.connect("nav").submit(Command.go_forward(0.2))
+            started.set()
+            await asyncio.sleep(3600)
+
+    task = asyncio.create_task(body())
+    await started.wait()
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    assert robot.motion is Motion.STOPPED
