@@ -51,8 +51,9 @@ class Experiment:
     """What to run.
 
     ``clients(world)`` makes the reactors to attach, highest priority first (the
-    roster's order).  ``finished(robot, world)`` may end the run early (goal
-    reached); ``check(result)`` returns what went wrong, empty on success.
+    roster's order).  ``finished(robot, clients)`` may end the run early (the goal
+    reached, a door passed): it gets the simulated robot (the truth) and the
+    reactors; ``check(result)`` returns what went wrong, empty on success.
     """
 
     name: str
@@ -61,7 +62,7 @@ class Experiment:
     clients: Callable[[World], Sequence[Reactor]]
     duration: float = 120.0
     check: Callable[[RunResult], list[str]] = lambda result: []
-    finished: Callable[[SimulatedRobot, World], bool] | None = None
+    finished: Callable[[SimulatedRobot, Sequence[Reactor]], bool] | None = None
 
 
 @dataclass
@@ -143,13 +144,6 @@ class RunResult:
         return False
 
 
-class _Echo(logging.Handler):
-    """Prints the server's log lines as the paper printed them."""
-
-    def emit(self, record: logging.LogRecord) -> None:
-        print(record.getMessage(), flush=True)
-
-
 def parse_robot(spec: str) -> tuple[str, str | None, int]:
     """``sim`` or ``serial:PORT[@BAUD]`` -> (kind, port, baud)."""
     if spec == "sim":
@@ -192,12 +186,14 @@ async def run(
     records: list[ServerRecord] = []
     loop = asyncio.get_running_loop()
     started_wall, started = time.perf_counter(), loop.time()
-    echo: _Echo | None = None
+    echo: logging.Handler | None = None
     server_log = logging.getLogger("commanding_sensors.server")
     if not quiet:
-        echo = _Echo()
+        echo = logging.StreamHandler(sys.stdout)  # the server's lines, as the paper printed them
+        echo.setFormatter(logging.Formatter("%(message)s"))
         server_log.addHandler(echo)
         server_log.setLevel(logging.INFO)
+        server_log.propagate = False  # printed once, here, not again by the root's handler
     try:
         async with contextlib.AsyncExitStack() as stack:
             if kind == "sim":
@@ -211,7 +207,8 @@ async def run(
             tasks.create_task(_collect(server.subscribe(), records), name="trace-collector")
             hub = await stack.enter_async_context(SensorHub(server))
             roster = []
-            for reactor in experiment.clients(world):
+            reactors = experiment.clients(world)
+            for reactor in reactors:
                 client = hub.attach(reactor).client
                 roster.append(ClientEntry(name=client.name, id=client.id, priority=client.priority))
             view: LiveView | str | None = open_live_view(world) if live else None
@@ -234,11 +231,12 @@ async def run(
                     next_progress += 5.0
                     print(f"... {loop.time() - started:.0f} of {duration:.0f} s", file=sys.stderr)
                 finished = experiment.finished
-                if finished is not None and kind == "sim" and finished(sim, world):
+                if finished is not None and kind == "sim" and finished(sim, reactors):
                     break
     finally:
         if echo is not None:
             server_log.removeHandler(echo)
+            server_log.propagate = True
     sim_seconds = loop.time() - started
     header = TraceHeader(
         experiment=experiment.name,

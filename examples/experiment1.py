@@ -13,21 +13,29 @@ the log shows collision avoidance taking over (``Accepted TURN-... from 1`` with
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from commanding_sensors.clients import CollisionAvoidance, Navigator
 from commanding_sensors.runner import Experiment, RunResult, main
+from commanding_sensors.sensing import Reactor
+from commanding_sensors.sensors import ReactionConfig
 from commanding_sensors.sim import SimulatedRobot, World
 
 WORLD = Path(__file__).parent / "worlds" / "hallway.toml"
 END_X = 27.5  # m: the far room of the hallway, past the doorway at x = 24
 CENTRE_Y = 1.2  # m: the hallway's centre line, wide and narrow parts alike
-CENTRE_BOUND = 0.4  # m: the largest allowed distance from the centre line
+# Near the centre line: the mean distance from it over the run, and the largest
+# (0.65 m leaves 0.25 m between the robot's side and a wall of the 2.4 m hallway).
+CENTRE_MEAN_BOUND = 0.2  # m
+CENTRE_MAX_BOUND = 0.65  # m
+WIDTH = 2.4  # m: the hallway's width, which sets collision avoidance's side thresholds
 
 
-def centre_deviation(result: RunResult) -> float:
-    """The largest distance of the path from the centre line."""
-    return max((abs(p.y - CENTRE_Y) for p in result.path), default=0.0)
+def centre_deviation(result: RunResult) -> tuple[float, float]:
+    """The mean and the largest distance of the path from the centre line."""
+    distances = [abs(p.y - CENTRE_Y) for p in result.path] or [0.0]
+    return sum(distances) / len(distances), max(distances)
 
 
 def check(result: RunResult) -> list[str]:
@@ -37,22 +45,30 @@ def check(result: RunResult) -> list[str]:
     reached = max((p.x for p in result.path), default=0.0)
     if reached < END_X:
         failures.append(f"stopped at x = {reached:.2f} m, short of {END_X} m")
-    if (deviation := centre_deviation(result)) > CENTRE_BOUND:
-        failures.append(f"{deviation:.2f} m off the centre line (bound {CENTRE_BOUND} m)")
+    mean, largest = centre_deviation(result)
+    if mean > CENTRE_MEAN_BOUND or largest > CENTRE_MAX_BOUND:
+        failures.append(
+            f"off the centre line by {mean:.2f} m on average, {largest:.2f} m at most "
+            f"(bounds {CENTRE_MEAN_BOUND} m, {CENTRE_MAX_BOUND} m)"
+        )
     if not result.took_over(client_id=1, loser_id=2):
         failures.append("collision avoidance never took over from the navigator")
     return failures
 
 
-def finished(robot: SimulatedRobot, world: World) -> bool:
-    return robot.true_pose.x >= END_X
+def clients(world: World) -> list[Reactor]:
+    return [CollisionAvoidance(sensors=ReactionConfig.for_corridor(WIDTH)), Navigator()]
+
+
+def finished(robot: SimulatedRobot, reactors: Sequence[Reactor]) -> bool:
+    return robot.true_pose.x >= END_X + 0.3  # a little past it: poses are sampled at 10 Hz
 
 
 EXPERIMENT = Experiment(
     name="experiment1",
     title="Collision avoidance + simple navigator in a hallway",
     world=WORLD,
-    clients=lambda world: [CollisionAvoidance(), Navigator()],
+    clients=clients,
     duration=180.0,
     check=check,
     finished=finished,

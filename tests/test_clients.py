@@ -1,6 +1,6 @@
 """The clients on the real simulator and server, in virtual time: the door finder
-on the experiment-3 world and a plain wall, the three experiments end to end, the
-goal seeker's pure decision, and the supervisor switching clients."""
+on the experiment-3 world and a plain wall, the goal seeker's pure decision, and
+the supervisor switching clients."""
 
 from __future__ import annotations
 
@@ -17,7 +17,6 @@ from commanding_sensors.clients import (
     CollisionAvoidance,
     DoorFinder,
     DoorFinderConfig,
-    GoalSeeker,
     Halt,
     Navigator,
     Phase,
@@ -90,66 +89,7 @@ def test_door_finder_reports_no_door_along_a_plain_wall() -> None:
     assert find_doors(World.from_dict(data), seed=4) == []
 
 
-# -- the experiments end to end ----------------------------------------------------
-
-
-@pytest.mark.parametrize("seed", [1, 2])
-def test_experiment1_hallway(seed: int) -> None:
-    world = World.from_toml(WORLDS / "hallway.toml")
-    deviation = [0.0]
-
-    def sample(pose: Pose) -> None:
-        deviation[0] = max(deviation[0], abs(pose.y - 1.2))
-
-    clients: list[Reactor] = [
-        CollisionAvoidance(sensors=ReactionConfig.for_corridor(2.4)),
-        Navigator(),
-    ]
-    robot, server, (ca, _) = clock.run(
-        drive(world, seed, clients, lambda r: r.true_pose.x > 27.5, 150, sample)
-    )
-    assert collisions(robot) == 0
-    assert robot.true_pose.x > 27.5
-    assert deviation[0] < 0.45
-    assert any(d.winner and d.winner.client_id == ca for d in server.history)
-
-
-@pytest.mark.parametrize("seed", [1, 2])
-def test_experiment2_goal_behind_a_wall(seed: int) -> None:
-    world = World.from_toml(WORLDS / "wall_between.toml")
-    assert world.goal is not None
-    goal = (world.goal.x, world.goal.y)
-    seeker = GoalSeeker(goal_in_odometry(world.start, goal))
-    clients: list[Reactor] = [CollisionAvoidance(), seeker, Navigator()]
-    robot, server, (ca, gs, _) = clock.run(
-        drive(world, seed, clients, lambda r: seeker.reached, 200)
-    )
-    assert collisions(robot) == 0
-    assert seeker.reached
-    pose = robot.true_pose
-    assert math.hypot(pose.x - goal[0], pose.y - goal[1]) < 0.3
-    took_over = [
-        d
-        for d in server.history
-        if d.winner and d.winner.client_id == ca and str(d.winner.command.name).startswith("TURN")
-    ]
-    assert took_over
-    assert any(d.winner and d.winner.client_id == gs for d in server.history)
-
-
-def test_experiment3_through_a_door() -> None:
-    world = World.from_toml(WORLDS / "two_doors.toml")
-    finder = DoorFinder()
-    clients: list[Reactor] = [
-        CollisionAvoidance(sensors=ReactionConfig.for_corridor(2.4)),
-        finder,
-        Navigator(),
-    ]
-    robot, _, _ = clock.run(drive(world, 1, clients, lambda r: finder.passed, 120))
-    assert collisions(robot) == 0
-    assert finder.passed
-    pose = robot.true_pose
-    assert pose.y < -0.4 and 6.5 < pose.x < 7.5  # through the south door, into the room
+# The three experiments end to end: tests/test_experiments.py, through the examples.
 
 
 # -- goal seeker, supervisor -------------------------------------------------------
