@@ -5,12 +5,27 @@ The public surface, in the paper's words:
 
 - :class:`Command`, :class:`Verdict`, :class:`Outcome`: what clients ask, what they hear back;
 - :class:`Server`, :class:`Client`, :class:`EmergencyExit`, :class:`Lock`: the multiplexer;
+- :class:`SensorHub`: the one sensing task; :class:`DumbSensor`,
+  :class:`IntelligentSensor`, :class:`CommandingSensor`, :class:`LogicalSensor`;
+- the paper's clients: :class:`CollisionAvoidance` (Table 1 as a
+  :class:`DecisionTable`), :class:`Navigator`, :class:`GoalSeeker`,
+  :class:`DoorFinder`, and a :class:`Supervisor` that switches them;
 - :class:`Robot`: the low-level controller's interface, implemented by
-  :class:`SimulatedRobot` (in-process) and the serial driver;
+  :class:`SimulatedRobot` (in-process) and :class:`SerialRobot` (RS-232);
 - :mod:`commanding_sensors.clock`: real time or fast virtual time.
 """
 
 from . import clock
+from .clients import (
+    CollisionAvoidance,
+    DecisionTable,
+    DoorFinder,
+    GoalSeeker,
+    Navigator,
+    Phase,
+    Supervisor,
+    goal_in_odometry,
+)
 from .commands import Command, CommandName, Outcome, Priority, Submission, Verdict
 from .decision import Choice, decide
 from .robot import (
@@ -24,6 +39,16 @@ from .robot import (
     SonarScan,
     sonar_angles,
 )
+from .sensing import Frame, HubConfig, Reactor, SensorHub
+from .sensors import (
+    CommandingSensor,
+    ConfigError,
+    DumbSensor,
+    IntelligentSensor,
+    LogicalSensor,
+    ReactionConfig,
+)
+from .serial import LinkState, SerialRobot
 from .server import (
     Client,
     ClientDisconnected,
@@ -48,23 +73,41 @@ __all__ = [
     "Choice",
     "Client",
     "ClientDisconnected",
+    "CollisionAvoidance",
     "Command",
     "CommandName",
+    "CommandingSensor",
+    "ConfigError",
     "Control",
     "Decision",
+    "DecisionTable",
+    "DoorFinder",
+    "DumbSensor",
     "EmergencyExit",
+    "Frame",
+    "GoalSeeker",
     "Hold",
+    "HubConfig",
     "InfraredScan",
+    "IntelligentSensor",
+    "LinkState",
     "Lock",
+    "LogicalSensor",
     "Motion",
+    "Navigator",
     "Notice",
     "Outcome",
+    "Phase",
     "Pose",
     "Priority",
+    "ReactionConfig",
+    "Reactor",
     "RecordingRobot",
     "Robot",
     "RobotError",
     "RobotState",
+    "SensorHub",
+    "SerialRobot",
     "Server",
     "ServerConfig",
     "ServerRecord",
@@ -74,6 +117,7 @@ __all__ = [
     "SonarScan",
     "Submission",
     "Subscription",
+    "Supervisor",
     "Telemetry",
     "UnknownClient",
     "Verdict",
@@ -81,5 +125,6 @@ __all__ = [
     "WorldError",
     "clock",
     "decide",
+    "goal_in_odometry",
     "sonar_angles",
 ]
