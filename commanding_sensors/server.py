@@ -634,8 +634,7 @@ class Server:
                 lost += f", which {outcome}"
             for pending in choice.rejected:
                 self._answer(pending, Outcome.REJECTED, done, decision_id, executed, lost)
-        # Every part is already validated; construct() skips re-running Command's checks.
-        decision = Decision.model_construct(
+        decision = Decision(
             id=decision_id,
             time=now,
             winner=executed,
@@ -643,7 +642,6 @@ class Server:
             losers=tuple(p.submission() for p in choice.rejected),
             expired=tuple(p.submission() for p in choice.expired),
             refused=tuple(p.submission() for p in choice.refused),
-            kind="decision",
         )
         self._history.append(decision)
         self._publish(decision)
