@@ -14,9 +14,10 @@ the arbiter lets the event loop run on until submissions stop arriving:
 
 1. if ``decision_window`` > 0 it first waits that many seconds;
 2. it then yields to the event loop (``asyncio.sleep(0)``) until ``settle_turns``
-   consecutive turns pass with no new submission.  Clients woken by the same event
-   (the same sensor reading, the same turn of the loop) run in the same turn, so
-   their commands are all pending by then;
+   consecutive turns pass with no new submission (at most ``settle_max_turns``
+   turns in all, so a steady stream cannot put a decision off for ever).  Clients
+   woken by the same event (the same sensor reading, the same turn of the loop) run
+   in the same turn, so their commands are all pending by then;
 3. while any *hold* is open (:meth:`Server.hold`) it waits for the holds to be
    released (at most ``hold_timeout``), then settles again.  The sensing task holds
    the server from publishing a reading until every subscriber has reacted to it,
@@ -90,6 +91,9 @@ class ServerConfig(BaseModel):
 
     history_size: int = Field(1000, ge=1, description="decisions kept in server.history")
     settle_turns: int = Field(1, ge=0, description="quiet event-loop turns before deciding")
+    settle_max_turns: int = Field(
+        4, ge=1, description="turns after which it decides even if submissions keep coming"
+    )
     decision_window: float = Field(0.0, ge=0.0, description="seconds to collect before deciding")
     hold_timeout: float = Field(0.05, gt=0.0, description="longest wait for open holds (s)")
     idle_after: float = Field(1.0, gt=0.0, description="no accepted command this long: idle")
@@ -579,16 +583,23 @@ class Server:
                 await self._decide_once(self._take_pending())
 
     async def _settle(self) -> None:
+        """Let the submissions that belong together arrive (see the module doc).
+
+        Bounded: after ``settle_max_turns`` turns of the loop it decides anyway, so
+        a steady stream of submissions cannot put a decision off for ever."""
         config = self.config
         if config.decision_window > 0:
             await asyncio.sleep(config.decision_window)
+        turns = 0
         while True:
             quiet = 0
-            while quiet < config.settle_turns:
+            while quiet < config.settle_turns and turns < config.settle_max_turns:
                 seen = self._arrivals
                 await asyncio.sleep(0)
+                turns += 1
                 quiet = quiet + 1 if self._arrivals == seen else 0
-            if self._holds == 0 or self._stopping:
+            turns += 1
+            if turns >= config.settle_max_turns or self._holds == 0 or self._stopping:
                 return
             try:
                 async with asyncio.timeout(config.hold_timeout):

@@ -481,3 +481,16 @@ async def test_cancelling_the_body_cancels_the_server_cleanly() -> None:
     with pytest.raises(asyncio.CancelledError):
         await task
     assert robot.motion is Motion.STOPPED
+
+
+async def test_a_steady_stream_of_submissions_cannot_put_decisions_off() -> None:
+    """Settling waits for a quiet turn, but at most settle_max_turns: a client that
+    submits on every turn of the loop still gets decisions while it floods."""
+    robot = RecordingRobot()
+    async with Server(robot, settle_max_turns=4) as server:
+        flood = server.connect("flood", priority=5)
+        for _ in range(200):
+            flood.submit_nowait(Command.go_forward(0.2))
+            await asyncio.sleep(0)
+        during = robot.executed_count
+    assert during >= 200 // (4 + 2)
