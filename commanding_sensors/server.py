@@ -405,6 +405,8 @@ class Server:
         self._running = False
         self._stopping = False
         self._executing: _Pending | None = None
+        self._failures = 0  # commands the robot failed since it last executed one
+        self._winner: _Pending | None = None  # the winner of the decision in progress
         self._tasks: asyncio.TaskGroup | None = None
         self._arbiter: asyncio.Task[None] | None = None
         self._watchdog: asyncio.Task[None] | None = None
@@ -585,21 +587,21 @@ class Server:
     async def _settle(self) -> None:
         """Let the submissions that belong together arrive (see the module doc).
 
-        Bounded: after ``settle_max_turns`` turns of the loop it decides anyway, so
-        a steady stream of submissions cannot put a decision off for ever."""
+        The quiet-turn wait is bounded by ``settle_max_turns`` turns in all, so a
+        steady stream of submissions cannot put a decision off for ever; open holds
+        are still waited for (each wait at most ``hold_timeout``, at most twice)."""
         config = self.config
         if config.decision_window > 0:
             await asyncio.sleep(config.decision_window)
         turns = 0
-        while True:
+        for _ in range(3):
             quiet = 0
             while quiet < config.settle_turns and turns < config.settle_max_turns:
                 seen = self._arrivals
                 await asyncio.sleep(0)
                 turns += 1
                 quiet = quiet + 1 if self._arrivals == seen else 0
-            turns += 1
-            if turns >= config.settle_max_turns or self._holds == 0 or self._stopping:
+            if self._holds == 0 or self._stopping:
                 return
             try:
                 async with asyncio.timeout(config.hold_timeout):
@@ -609,6 +611,30 @@ class Server:
                 return
 
     async def _decide_once(self, batch: list[_Pending]) -> None:
+        """One decision over ``batch``.  Whatever goes wrong, every command in it is
+        answered before the error goes on: a cancellation propagates (the server
+        is stopping); any other error is logged and the arbiter carries on."""
+        try:
+            await self._decide(batch)
+        except BaseException as error:
+            why = (
+                "the server stopped while it was executing"
+                if isinstance(error, asyncio.CancelledError)
+                else f"the server failed: {error!r}"
+            )
+            now = self._loop.time()
+            for pending in batch:
+                if not pending.answered:
+                    running = pending is self._executing or pending is self._winner
+                    outcome = Outcome.FAILED if running else Outcome.REFUSED
+                    self._answer(pending, outcome, now, None, None, why)
+            if not isinstance(error, Exception):
+                raise
+            logger.exception("a decision failed; its commands were answered, the server goes on")
+        finally:
+            self._winner = None
+
+    async def _decide(self, batch: list[_Pending]) -> None:
         now = self._loop.time()
         choice = decide(
             batch,
@@ -624,20 +650,12 @@ class Server:
             self._answer(pending, Outcome.EXPIRED, now, decision_id, None, "older than its ttl")
         for pending in choice.refused:
             self._answer(pending, Outcome.REFUSED, now, decision_id, None, self._refusal_reason())
-        winner = choice.winner
+        winner = self._winner = choice.winner
         outcome: Outcome | None = None
         executed: Submission | None = None
         if winner is not None:
             executed = winner.submission()
-            try:
-                outcome, reason = await self._execute(winner)
-            except asyncio.CancelledError:
-                done = self._loop.time()
-                why = "the server stopped while it was executing"
-                self._answer(winner, Outcome.FAILED, done, decision_id, executed, why)
-                for pending in choice.rejected:
-                    self._answer(pending, Outcome.REFUSED, done, decision_id, None, why)
-                raise
+            outcome, reason = await self._execute(winner)
             done = self._loop.time()
             self._answer(winner, outcome, done, decision_id, executed, reason)
             lost = f"lost to {winner.command.name} from {winner.client.id}"
@@ -663,16 +681,23 @@ class Server:
         try:
             await self.robot.execute(winner.command)
         except Exception as error:
-            logger.error("robot failed to execute %s: %r", winner.command, error)
-            await self._robot_stop("a command failed")
-            return Outcome.FAILED, repr(error)
+            self._failures += 1
+            if self._failures == 1:  # once per run of failures, not on every command
+                logger.error("robot failed to execute %s: %r", winner.command, error)
+            stopped = await self._robot_stop("a command failed", raising=False)
+            return Outcome.FAILED, repr(error) + ("" if stopped else "; stopping failed too")
         finally:
             self._executing = None
+        if self._failures:
+            logger.warning("robot executes again, after %d failed commands", self._failures)
+            self._failures = 0
         reason = ""
         if self._emergency_epoch != epoch and winner.command.is_motion:
             # An exit fired while this command was on its way: it must not restart motion.
-            await self._robot_stop("emergency exit during an execute")
+            stopped = await self._robot_stop("emergency exit during an execute", raising=False)
             reason = "executed, then stopped by an emergency exit"
+            if not stopped:
+                reason += " (the stop failed)"
         now = self._loop.time()
         self._last_accept = now
         self._accept_count += 1
@@ -820,12 +845,17 @@ class Server:
         if self._holds == 0:
             self._holds_released.set()
 
-    async def _robot_stop(self, why: str) -> None:
+    async def _robot_stop(self, why: str, *, raising: bool = True) -> bool:
+        """Stop the robot; True if it took the stop.  A failure is logged, and
+        re-raised unless ``raising`` is false."""
         try:
             await self.robot.stop()
         except Exception:
             logger.exception("robot.stop() failed (%s)", why)
-            raise
+            if raising:
+                raise
+            return False
+        return True
 
     # ------------------------------------------------------------------ watchdog
 

@@ -44,6 +44,7 @@ class RecordingRobot:
     ``on_execute`` is called with each command as its ``execute`` begins.  ``executed``
     lists executed commands in order (unless ``keep`` is false); ``stops`` counts
     stops and ``stops_while_executing`` those that came during an ``execute``.
+    Setting ``stop_fails`` makes ``stop`` raise :class:`RobotError` (a dead link).
     """
 
     def __init__(
@@ -61,6 +62,7 @@ class RecordingRobot:
         self.on_execute = on_execute
         self.keep = keep
         self.stops_while_executing = 0
+        self.stop_fails = False
         self.executed: list[Command] = []
         self.executed_count = 0
         self.stops = 0
@@ -105,6 +107,8 @@ class RecordingRobot:
             )
 
     async def stop(self) -> None:
+        if self.stop_fails:
+            raise RobotError("stop failed")
         self.stops += 1
         if self.executing:
             self.stops_while_executing += 1

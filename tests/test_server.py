@@ -494,3 +494,33 @@ async def test_a_steady_stream_of_submissions_cannot_put_decisions_off() -> None
             await asyncio.sleep(0)
         during = robot.executed_count
     assert during >= 200 // (4 + 2)
+
+
+async def test_a_robot_whose_execute_and_stop_both_fail_still_gets_every_verdict() -> None:
+    robot = RecordingRobot(fail_on=lambda c: c.name is CommandName.GO_BKWD)
+    robot.stop_fails = True
+    async with Server(robot) as server:
+        a, b = server.connect("a", priority=2), server.connect("b", priority=5)
+        bad, lost = await asyncio.gather(
+            a.submit(Command.go_backward(0.2)), b.submit(Command.go_forward(0.2))
+        )
+        assert bad.outcome is Outcome.FAILED and "stopping failed too" in bad.reason
+        assert lost.outcome is Outcome.REJECTED
+        robot.stop_fails = False
+        after = await b.submit(Command.go_forward(0.2))  # the arbiter is still there
+    assert after.outcome is Outcome.ACCEPTED
+    assert sum(server.verdict_counts.values()) == 3
+
+
+async def test_failures_are_logged_once_per_run_of_failures(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    robot = RecordingRobot(fail_on=lambda c: c.name is CommandName.GO_BKWD)
+    async with Server(robot) as server:
+        nav = server.connect("nav")
+        for _ in range(5):
+            assert (await nav.submit(Command.go_backward(0.2))).outcome is Outcome.FAILED
+        await nav.submit(Command.go_forward(0.2))
+    errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
+    assert len(errors) == 1 and "failed to execute" in errors[0].getMessage()
+    assert "after 5 failed commands" in caplog.text

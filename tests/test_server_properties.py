@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 from dataclasses import dataclass
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -15,6 +16,7 @@ from commanding_sensors import (
     Command,
     Outcome,
     RecordingRobot,
+    RobotError,
     Server,
     ServerStopped,
     Verdict,
@@ -46,6 +48,8 @@ ops = st.one_of(
     st.tuples(st.just("trigger")),
     st.tuples(st.just("release")),
     st.tuples(st.just("shutdown")),
+    st.tuples(st.just("stop_breaks")),
+    st.tuples(st.just("stop_works")),
 )
 
 
@@ -121,12 +125,21 @@ async def play(script: list[tuple[object, ...]], turns: int, seed: int) -> None:
                     if locks:
                         locks.pop(0).release()
                 case ("trigger",):
-                    await exit.trigger("test")
-                    assert robot.motion.value == "stopped"
+                    if robot.stop_fails:
+                        with pytest.raises(RobotError):
+                            await exit.trigger("test")
+                    else:
+                        await exit.trigger("test")
+                        assert robot.motion.value == "stopped"
+                case ("stop_breaks",):
+                    robot.stop_fails = True
+                case ("stop_works",):
+                    robot.stop_fails = False
                 case ("release",):
                     exit.release()
                 case ("shutdown",):
                     break
+        robot.stop_fails = False  # so that leaving can stop it
     history = server.history
 
     # Rule 4: every submitted command has exactly one verdict (answering twice raises
@@ -156,7 +169,7 @@ async def play(script: list[tuple[object, ...]], turns: int, seed: int) -> None:
 
     # Rules 7-8: nothing ran through a lock or an engaged emergency exit.
     assert violations == []
-    # Every fault or shutdown leaves the robot stopped.
+    # Every fault or shutdown leaves the robot stopped (once it can be stopped).
     assert robot.motion.value == "stopped"
 
 
