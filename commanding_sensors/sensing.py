@@ -49,7 +49,6 @@ robot stops at once and every motion command is refused.  Recovery:
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 from collections.abc import Awaitable, Callable
 from typing import Annotated, Protocol, TypeVar
@@ -147,7 +146,7 @@ class Readings:
         self.name = name
         self._frame: Frame | None = None
         self._new = asyncio.Event()
-        self._owed = 0  # seq of a frame delivered and not yet reacted to
+        self._owed = 0  # seq of the frame returned to the subscriber, not yet reacted to
         self.skipped = 0
         self.closed = False
 
@@ -155,11 +154,11 @@ class Readings:
         if self._frame is not None and self._new.is_set():
             self.skipped += 1
         self._frame = frame
-        self._owed = frame.seq
         self._new.set()
 
     def reacted(self) -> None:
-        """This subscriber is done with the frame it was given last."""
+        """This subscriber is done with the frame it was given last (a frame
+        delivered but not yet returned to it does not count)."""
         if self._owed:
             seq, self._owed = self._owed, 0
             self._hub._reacted(seq)
@@ -167,6 +166,8 @@ class Readings:
     def close(self) -> None:
         if not self.closed:
             self.reacted()
+            if self._frame is not None and self._new.is_set():
+                self._hub._reacted(self._frame.seq)  # it will never react to this one
             self.closed = True
             self._hub._subscribers.discard(self)
             self._new.set()
@@ -181,6 +182,7 @@ class Readings:
                 raise StopAsyncIteration
             if self._new.is_set() and self._frame is not None:
                 self._new.clear()
+                self._owed = self._frame.seq
                 return self._frame
             await self._new.wait()
 
@@ -241,16 +243,19 @@ class SensorHub:
     async def __aexit__(self, *exc: object) -> None:
         for task in self._tasks:
             task.cancel()
-        for task in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
-        self._tasks.clear()
-        self._release_hold()
-        for readings in list(self._subscribers):
-            readings.close()
-        if self._recovery is not None:
-            self._recovery.release()
-            self._recovery = None
+        try:
+            results = await asyncio.gather(*self._tasks, return_exceptions=True)
+            for result in results:
+                if isinstance(result, Exception):
+                    logger.error("a sensing task had failed: %r", result)
+        finally:
+            self._tasks.clear()
+            self._release_hold()
+            for readings in list(self._subscribers):
+                readings.close()
+            if self._recovery is not None:
+                self._recovery.release()
+                self._recovery = None
 
     # ------------------------------------------------------------------ subscribers
 
@@ -303,7 +308,10 @@ class SensorHub:
         self.latest = frame
         self.frames += 1
         for callback in self._on_frame:
-            callback(frame)
+            try:
+                callback(frame)
+            except Exception:
+                logger.exception("an on_frame callback raised; the frame goes out anyway")
         subscribers = [r for r in self._subscribers if not r.closed]
         self._owing = len(subscribers)
         if subscribers:
@@ -314,23 +322,37 @@ class SensorHub:
     # ------------------------------------------------------------------ the cycle
 
     async def _sense(self) -> None:
-        robot, server, loop = self.robot, self.server, self._loop
+        """The sensing cycle, for as long as the hub runs: an error in one cycle (a
+        callback that raises, an emergency stop that fails) is logged, and sensing
+        goes on: a robot must never drive on with nobody reading its sensors."""
         period = self.config.period
+        failing = False
         while True:
-            start = loop.time()
-            errors: dict[str, str] = {}
-            sonar = await _read("sonar", robot.read_sonars, errors)
-            state = await _read("state", robot.read_state, errors)
-            infrared = await _read("infrared", robot.read_infrared, errors)
-            bumpers = await _read("bumpers", robot.read_bumpers, errors)
-            if state is not None:
-                server.note_state(state)
-            if bumpers is not None:
-                await self._bumpers(bumpers, state)
-            self._seq += 1
-            self._publish(Frame(self._seq, loop.time(), sonar, infrared, bumpers, state, errors))
-            rest = period - (loop.time() - start)
+            start = self._loop.time()
+            try:
+                await self._cycle()
+                failing = False
+            except Exception:
+                if not failing:  # once per run of failing cycles
+                    logger.exception("a sensing cycle failed; sensing goes on")
+                failing = True
+            rest = period - (self._loop.time() - start)
             await asyncio.sleep(rest if rest > 0 else 0)
+
+    async def _cycle(self) -> None:
+        """One cycle: read every sensor, keep the state, act on the bumpers, publish."""
+        robot, server, loop = self.robot, self.server, self._loop
+        errors: dict[str, str] = {}
+        sonar = await _read("sonar", robot.read_sonars, errors)
+        state = await _read("state", robot.read_state, errors)
+        infrared = await _read("infrared", robot.read_infrared, errors)
+        bumpers = await _read("bumpers", robot.read_bumpers, errors)
+        if state is not None:
+            server.note_state(state)
+        if bumpers is not None:
+            await self._bumpers(bumpers, state)
+        self._seq += 1
+        self._publish(Frame(self._seq, loop.time(), sonar, infrared, bumpers, state, errors))
 
     async def _watch(self) -> None:
         assert self.config.bumper_period is not None
@@ -338,7 +360,10 @@ class SensorHub:
             await asyncio.sleep(self.config.bumper_period)
             bumpers = await _read("bumpers", self.robot.read_bumpers, {})
             if bumpers is not None:
-                await self._bumpers(bumpers, None)
+                try:
+                    await self._bumpers(bumpers, None)
+                except Exception:
+                    logger.exception("the bumper watch failed to act on a contact")
 
     async def _bumpers(self, bumpers: BumperState, state: RobotState | None) -> None:
         """The release policy (see the module's docstring)."""

@@ -14,6 +14,7 @@ import pytest
 from commanding_sensors import (
     Command,
     CommandName,
+    RecordingRobot,
     RobotError,
     Server,
     SimulatedRobot,
@@ -257,6 +258,50 @@ def test_commands_reacting_to_one_reading_are_decided_together() -> None:
         if d.winner and d.winner.client_id == ca_id and any(s.client_id == nav_id for s in d.losers)
     ]
     assert took_over  # Accepted TURN-... from 1 / Rejected GO-FRWD from 2, in one decision
+
+
+def test_a_late_subscriber_holds_the_decision_until_it_has_reacted() -> None:
+    """A subscriber that asks for its first frame only after the frame went out has
+    not reacted to it yet: its command still lands in the same decision."""
+
+    async def body() -> list[Any]:
+        robot = RecordingRobot()
+        async with Server(robot, hold_timeout=1.0) as server, SensorHub(server) as hub:
+            fast = server.connect("fast", priority=5)
+            slow = server.connect("slow", priority=2)
+            fast_readings, slow_readings = hub.subscribe("fast"), hub.subscribe("slow")
+            seen = await anext(fast_readings)
+            fast.submit_nowait(Command.go_forward(0.2))
+            fast_readings.reacted()
+            await asyncio.sleep(0)
+            assert (await anext(slow_readings)).seq == seen.seq  # asked for it late ...
+            for _ in range(10):  # ... and takes ten turns of the loop to react
+                await asyncio.sleep(0)
+            slow.submit_nowait(Command.turn_left(10))
+            slow_readings.reacted()
+            await asyncio.sleep(0.01)
+            return [d for d in server.history if d.winner is not None]
+
+    decisions = clock.run(body())
+    first = decisions[0]
+    assert first.winner is not None and first.winner.client == "slow"
+    assert [s.client for s in first.losers] == ["fast"]
+
+
+def test_sensing_goes_on_when_a_frame_callback_raises() -> None:
+    async def body() -> int:
+        robot = RecordingRobot()
+        async with Server(robot) as server, SensorHub(server) as hub:
+
+            def broken(frame: Frame) -> None:
+                if frame.seq == 3:
+                    raise ValueError("a bug in a recorder")
+
+            hub.on_frame(broken)
+            await asyncio.sleep(1.0)
+            return hub.frames
+
+    assert clock.run(body()) >= 15  # 20 cycles a second: it did not stop at frame 3
 
 
 def test_bumper_contact_triggers_the_exit_and_recovery_backs_away() -> None:
