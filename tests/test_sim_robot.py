@@ -99,11 +99,12 @@ def test_stop_brakes_at_the_maximum_deceleration() -> None:
             await asyncio.sleep(3.0)
             before = robot.odometry.x
             await robot.stop()
-            assert (await robot.read_state()).motion is Motion.STOPPED
+            assert (await robot.read_state()).motion is Motion.FORWARD  # still braking
             await asyncio.sleep(3.0)
             braking = robot.odometry.x - before
             assert braking == pytest.approx(0.8**2 / (2 * 0.8), abs=0.8 * 0.01 + 1e-9)
-            assert (await robot.read_state()).linear == 0.0
+            state = await robot.read_state()
+            assert state.linear == 0.0 and state.motion is Motion.STOPPED
 
     clock.run(main())
 
@@ -206,3 +207,22 @@ def test_place_refuses_a_pose_in_a_wall() -> None:
     robot = SimulatedRobot(HALLWAY)
     with pytest.raises(WorldError, match=r"walls\[4\]"):
         robot.place(24.0, 0.5, 0.0)
+
+
+def test_a_braking_robot_reports_its_motion_until_it_stands_still() -> None:
+    async def main() -> list[tuple[Motion, float]]:
+        async with SimulatedRobot(ROOM) as robot:
+            await robot.execute(Command.go_forward(0.5))
+            await asyncio.sleep(3.0)
+            await robot.stop()
+            seen = []
+            for _ in range(30):
+                state = await robot.read_state()
+                seen.append((state.motion, state.linear))
+                await asyncio.sleep(0.05)
+            return seen
+
+    seen = clock.run(main())
+    assert seen[0][0] is Motion.FORWARD and seen[0][1] > 0.4  # braking, not stopped
+    assert all((m is Motion.STOPPED) == (v == 0.0) for m, v in seen)
+    assert seen[-1] == (Motion.STOPPED, 0.0)

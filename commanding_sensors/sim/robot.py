@@ -73,6 +73,8 @@ from .telemetry import (
 )
 from .world import World
 
+_STILL = 1e-6  # m/s or rad/s: slower than this is standing still
+
 
 class SimConfig(BaseModel):
     """Everything about one simulated robot that is not the world."""
@@ -150,13 +152,19 @@ class SimulatedRobot:
 
     @property
     def motion(self) -> Motion:
+        """What the robot is doing: the commanded motion, or, once zero speed is
+        commanded, the actual one (a braking robot is not stopped yet)."""
         if self._turn_dir:
             return Motion.ROTATING
         if self._v_cmd > 0:
             return Motion.FORWARD
         if self._v_cmd < 0:
             return Motion.BACKWARD
-        return Motion.ROTATING if self._w_cmd else Motion.STOPPED
+        if self._w_cmd:
+            return Motion.ROTATING
+        if abs(self._v) > _STILL:
+            return Motion.FORWARD if self._v > 0 else Motion.BACKWARD
+        return Motion.ROTATING if abs(self._w) > _STILL else Motion.STOPPED
 
     @property
     def time(self) -> float:
