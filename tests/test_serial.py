@@ -8,6 +8,7 @@ anything took; waits are bounded only so a broken build fails instead of hanging
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import functools
 import math
 import os
@@ -31,9 +32,17 @@ from commanding_sensors import (
 )
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import LinkState, SerialRobot
-from commanding_sensors.serial.emulator import serve
+from commanding_sensors.serial.emulator import Emulator, serve
 from commanding_sensors.serial.link import PseudoTerminal, open_link
-from commanding_sensors.serial.messages import Ack, Execute, Hello, Welcome
+from commanding_sensors.serial.messages import (
+    Ack,
+    Execute,
+    Hello,
+    Read,
+    Reading,
+    Sonars,
+    Welcome,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 FAST = {"timeout": 0.2, "backoff": (0.02, 0.2), "connect_timeout": 5.0}
@@ -253,8 +262,88 @@ async def test_no_port_no_link(tmp_path):
     with pytest.raises(RobotError, match="no link"):
         async with SerialRobot(str(tmp_path / "nothing"), connect_timeout=0.3):
             pass
-    with pytest.raises(ValueError, match="loop://"):
-        SerialRobot("loop://")
+
+
+@real_time
+async def test_frames_round_trip_over_a_loop_port():
+    """``loop://`` has no file descriptor: its link reads and writes in threads."""
+    codec = Codec()
+    received: list[Any] = []
+    lost: list[Exception | None] = []
+    messages: list[Any] = [
+        Hello(),
+        Execute(Command.go_forward(0.3)),
+        Read(Reading.SONARS),
+        Ack(),
+        Welcome(1, 24, 8, 8),
+        Sonars(0.012, Pose(1.5, -2.25, 0.5), (0.5,) * 23 + (math.inf,), (0.001,) * 24),
+    ] * 20  # more than one read's worth of bytes
+    port = await open_link("loop://", lambda data: received.extend(codec.feed(data)), lost.append)
+    try:
+        for seq, message in enumerate(messages):
+            port.write(codec.encode(seq, message))
+        await eventually(lambda: len(received) >= len(messages))
+    finally:
+        port.close()
+    await eventually(lambda: bool(lost))
+    assert [r.seq for r in received] == list(range(len(messages)))
+    assert [r.message for r in received] == messages
+    assert lost == [None] and codec.stats.checksum_errors == 0
+
+
+@real_time
+async def test_a_loop_port_opens_but_finds_no_robot():
+    """A ``loop://`` port echoes the driver's own requests: it opens, no echo is
+    taken for a reply, and the robot is reported unreachable, never up."""
+    states: list[LinkState] = []
+    driver = SerialRobot(
+        "loop://",
+        115200,
+        timeout=0.05,
+        retries=1,
+        connect_timeout=0.5,
+        on_link=states.append,
+    )
+    entering = asyncio.ensure_future(driver.__aenter__())
+    await eventually(lambda: driver.stats.echoes >= 2)  # HELLO went out and came back
+    assert driver.link is not LinkState.UP
+    with pytest.raises(RobotError, match="no pose known"):
+        await driver.read_state()
+    with pytest.raises(RobotError, match="not sent"):
+        await driver.execute(Command.go_forward(0.3))
+    with pytest.raises(RobotError, match="no link"):
+        await entering
+    stats = driver.stats
+    assert stats.frames_received == stats.echoes > 0 and stats.timeouts > 0
+    assert LinkState.UP not in states and driver.link is LinkState.CLOSED
+
+
+@real_time
+async def test_a_socket_port_reaches_the_emulator():
+    """``socket://`` (a file descriptor: pyserial-asyncio watches it) to an
+    emulator behind a TCP server on this machine."""
+    robot = Readings()
+    emulator = Emulator(robot)
+
+    async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        runner = asyncio.ensure_future(emulator.run(writer.write))
+        try:
+            while data := await reader.read(1024):
+                emulator.feed(data)
+        finally:
+            runner.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await runner
+            writer.close()
+
+    server = await asyncio.start_server(handle, "127.0.0.1", 0)
+    host, port = server.sockets[0].getsockname()[:2]
+    async with server, SerialRobot(f"socket://{host}:{port}", **FAST) as driver:
+        await driver.execute(Command.go_forward(0.2))
+        assert (await driver.read_state()).motion is Motion.FORWARD
+        assert (await driver.read_sonars()).ranges[:2] == (0.5, 0.6)
+        assert driver.stats.timeouts == 0
+    assert robot.executed == [Command.go_forward(0.2)]
 
 
 def emulator_process(*args: str) -> subprocess.Popen[str]:

@@ -11,11 +11,12 @@ the link recovered.  Which bytes are hit is seeded; nothing asserts on time.
 from __future__ import annotations
 
 import asyncio
+import logging
 
 import pytest
 from test_serial import eventually, real_time
 
-from commanding_sensors import Command, RecordingRobot, RobotError
+from commanding_sensors import Command, Motion, Pose, RecordingRobot, RobotError, RobotState
 from commanding_sensors.serial.driver import LinkState, SerialRobot
 from commanding_sensors.serial.emulator import serve
 from commanding_sensors.serial.relay import Faults, FaultyRelay
@@ -172,3 +173,54 @@ async def test_the_servers_verdicts_over_a_faulty_link_are_truthful():
     accepted = [v.command for v in verdicts if v.outcome is Outcome.ACCEPTED]
     failed = [v.command for v in verdicts if v.outcome is Outcome.FAILED]
     check_truthful(robot, accepted, failed)
+
+
+class Driving(RecordingRobot):
+    """A recording robot whose odometry moves on at every read."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.reads = 0
+
+    async def read_state(self) -> RobotState:
+        state = await super().read_state()
+        self.reads += 1
+        return state.model_copy(update={"pose": Pose(0.25 * self.reads, -0.5, 0.125)})
+
+
+@real_time
+async def test_while_the_link_is_down_the_robot_is_reported_stopped(caplog):
+    robot = Driving()
+    async with (
+        serve(robot, watchdog=0.3) as served,
+        FaultyRelay(served.path) as relay,
+        SerialRobot(relay.path, **DRIVER) as driver,
+    ):
+        await driver.execute(Command.go_forward(0.3))
+        moving = await driver.read_state()
+        assert (moving.motion, moving.linear, moving.pose.x) == (Motion.FORWARD, 0.3, 0.25)
+        driver_log = "commanding_sensors.serial.driver"
+        with caplog.at_level(logging.WARNING, logger=driver_log):
+            relay.cut()
+            await eventually(lambda: driver.link is not LinkState.UP)  # the pings went unanswered
+            states = [await driver.read_state() for _ in range(5)]
+            with pytest.raises(RobotError, match="link"):
+                await driver.execute(Command.go_forward(0.4))  # reported failed, truthfully
+            await eventually(lambda: not robot.moving)  # the watchdog stopped the real one
+        for state in states:
+            assert (state.motion, state.linear, state.angular) == (Motion.STOPPED, 0.0, 0.0)
+            assert state.pose == moving.pose and state.time >= moving.time
+        assert states[-1].time >= states[0].time  # stamped when asked
+        logged = [r.getMessage() for r in caplog.records if r.name == driver_log]
+        assert sum("reported stopped" in m for m in logged) == 1, "once per outage, not per call"
+        assert sum(m.endswith(")") and ": link down (" in m for m in logged) == 1
+
+        relay.restore()
+        async with asyncio.timeout(10):
+            await driver.wait_for(LinkState.UP)
+        assert (await driver.read_state()).motion is Motion.STOPPED  # HELLO stopped it
+        await driver.execute(Command.go_forward(0.5))
+        again = await driver.read_state()
+        assert (again.motion, again.linear) == (Motion.FORWARD, 0.5)
+        assert again.pose.x > moving.pose.x  # real readings again
+    assert [c.speed for c in robot.executed] == [0.3, 0.5]

@@ -1,6 +1,7 @@
 """The driver: a :class:`~commanding_sensors.Robot` over a serial port.
 
-``async with SerialRobot("/dev/ttyUSB0") as robot:`` opens the port, says
+``async with SerialRobot("/dev/ttyUSB0") as robot:`` opens the port (any pyserial
+URL: a device, ``socket://host:port``, ``loop://``, ``rfc2217://``...), says
 ``HELLO`` and returns once the robot has answered; leaving the block stops the
 robot (if the link is up), ends the driver's task and closes the port.
 
@@ -10,6 +11,13 @@ request with the same sequence number.  One owned task (the *link keeper*) opens
 the port, says ``HELLO``, sends ``PING`` when idle, and after a link loss reopens
 and re-handshakes with exponential backoff.  See ``docs/protocol.md`` for the
 timeouts, retries and what a link loss means for a command.
+
+While the link is not up the robot is *treated as stopped*: ``read_state`` answers
+at once with the last known pose, ``motion=stopped`` and zero speeds, stamped now,
+which is what the robot is doing, or soon will be (its watchdog stops it when no
+frame has come for a while, and the ``HELLO`` that brings the link back stops it
+too); every other call but ``stop`` raises :class:`RobotError`, so a command is
+never reported executed that was not acknowledged.  Each outage is logged once.
 
 Reading times are this loop's clock at the moment the reply arrived minus the age
 the robot sent (the wire's own transit time is not subtracted).
@@ -28,7 +36,7 @@ from types import TracebackType
 from typing import Any, Self, TypeVar
 
 from ..commands import Command
-from ..robot import BumperState, InfraredScan, RobotError, RobotState, SonarScan
+from ..robot import BumperState, InfraredScan, Motion, Pose, RobotError, RobotState, SonarScan
 from .codec import Codec, Malformed
 from .framing import MAX_PAYLOAD, OVERHEAD, SEQ_MODULO
 from .link import Link, open_link
@@ -84,6 +92,9 @@ class LinkStats:
     """Intact frames whose payload the message set refused."""
     stale: int = 0
     """Replies to no pending request (a late copy, after its request was answered)."""
+    echoes: int = 0
+    """Frames carrying a request, not a reply (a line that echoes what is written,
+    as ``loop://`` does): ignored, so the request they copy times out."""
     timeouts: int = 0
     """Attempts that got no reply in time."""
     retries: int = 0
@@ -101,8 +112,8 @@ _Pending = asyncio.Future[tuple[Reply, float]]
 class SerialRobot:
     """Implements :class:`~commanding_sensors.Robot` over the serial protocol.
 
-    ``url``: a pyserial URL or device path (``/dev/ttyUSB0``, ``socket://host:port``;
-    not ``loop://``, which has no file descriptor for asyncio to watch).
+    ``url``: a pyserial URL or device path (``/dev/ttyUSB0``, ``socket://host:port``,
+    ``loop://``, which echoes every request and so never finds a robot).
     ``timeout``: seconds the robot has to answer one attempt, on top of the frames'
     wire time at ``baudrate``.  ``retries``: further attempts before giving up.
     ``keepalive``: seconds of idleness before a ``PING`` (``None``: never; the
@@ -110,6 +121,11 @@ class SerialRobot:
     longest wait between reconnection attempts.  ``connect_timeout``: how long
     entering the ``async with`` waits for the first ``HELLO`` to be answered.
     ``on_link`` is called with each new :class:`LinkState`.
+
+    While the link is not up (connecting or down), :meth:`read_state` reports the
+    robot stopped at its last known pose (the robot's watchdog and the reconnecting
+    ``HELLO`` stop the real one), :meth:`stop` returns, and every other call raises
+    :class:`RobotError` at once.
     """
 
     def __init__(
@@ -126,8 +142,6 @@ class SerialRobot:
         messages: MessageSet = LABMATE,
         **serial_options: Any,
     ) -> None:
-        if url.startswith("loop://"):
-            raise ValueError("loop:// cannot work with asyncio: it has no file descriptor")
         self.url = url
         self.baudrate = baudrate
         self.timeout = timeout
@@ -149,6 +163,12 @@ class SerialRobot:
         self._last_sent = 0.0
         self._keeper: asyncio.Task[None] | None = None
         self._why = "not opened yet"
+        self._outage = False
+        """The link has gone down since it was last up: logged once, quieter after."""
+        self._told: set[str] = set()
+        """Warnings given once in this outage."""
+        self._pose: tuple[float, Pose] | None = None
+        """The newest pose the robot reported, and its time."""
 
     # ---- the link ---------------------------------------------------------------
 
@@ -178,8 +198,19 @@ class SerialRobot:
             self._stats.link_losses += 1
         self.link = state
         self._why = why
+        if state is LinkState.UP or state is LinkState.CLOSED:
+            level = logging.INFO
+        elif self._outage:
+            level = logging.DEBUG  # the same outage, another failed attempt
+        else:
+            level = logging.WARNING if state is LinkState.DOWN else logging.INFO
+        if state is LinkState.DOWN:
+            self._outage = True
+        elif state is LinkState.UP:
+            self._outage = False
+            self._told.clear()
         log.log(
-            logging.WARNING if state is LinkState.DOWN else logging.INFO,
+            level,
             "serial %s: link %s%s",
             self.url,
             state,
@@ -201,10 +232,13 @@ class SerialRobot:
             future = self._pending.get(received.seq)
             if isinstance(received.message, Malformed):
                 continue  # counted by the codec; the attempt times out and retries
+            if isinstance(received.message, Request):
+                self._stats.echoes += 1
+                continue
             if future is None or future.done():
                 self._stats.stale += 1
                 continue
-            future.set_result((received.message, now))  # type: ignore[arg-type]
+            future.set_result((received.message, now))
 
     def _on_lost(self, exc: Exception | None) -> None:
         self._port = None
@@ -332,17 +366,65 @@ class SerialRobot:
         except RobotError as exc:
             if self.link is LinkState.UP:
                 raise
-            log.warning("serial %s: STOP not delivered (%s); the robot stops itself", self.url, exc)
+            self._once("stop", "STOP not delivered (%s); the robot stops itself", exc)
 
     async def read_state(self) -> RobotState:
-        s, at = await self._request(Read(Reading.STATUS), Status)
-        return RobotState(
-            time=at - s.age, pose=s.pose, linear=s.linear, angular=s.angular, motion=s.motion
+        """The robot's state, or, while the link is not up (or when it went down
+        during this read), the robot treated as stopped: the last known pose,
+        ``motion=stopped``, zero speeds, stamped now.  Raises :class:`RobotError`
+        when the robot refuses, when the driver is closed, and when the link is
+        down before any pose was ever known."""
+        if self.link is LinkState.UP:
+            try:
+                s, at = await self._request(Read(Reading.STATUS), Status)
+            except RobotError:
+                if self.link is LinkState.UP:
+                    raise
+            else:
+                self._note_pose(at - s.age, s.pose)
+                return RobotState(
+                    time=at - s.age,
+                    pose=s.pose,
+                    linear=s.linear,
+                    angular=s.angular,
+                    motion=s.motion,
+                )
+        return self._stopped()
+
+    def _stopped(self) -> RobotState:
+        if self.link is LinkState.CLOSED:
+            raise RobotError(f"serial {self.url}: driver closed")
+        if self._pose is None:
+            raise RobotError(f"serial link {self.link} ({self._why}) and no pose known yet")
+        self._once(
+            "stopped",
+            "link %s (%s): the robot is reported stopped at its last known pose until the "
+            "link is back",
+            self.link,
+            self._why,
         )
+        return RobotState(
+            time=asyncio.get_running_loop().time(),
+            pose=self._pose[1],
+            linear=0.0,
+            angular=0.0,
+            motion=Motion.STOPPED,
+        )
+
+    def _note_pose(self, time: float, pose: Pose) -> None:
+        if self._pose is None or time >= self._pose[0]:
+            self._pose = (time, pose)
+
+    def _once(self, key: str, message: str, *args: object) -> None:
+        """Warn once per outage (at debug level after that)."""
+        level = logging.DEBUG if key in self._told else logging.WARNING
+        self._told.add(key)
+        log.log(level, "serial %s: " + message, self.url, *args)
 
     async def read_sonars(self) -> SonarScan:
         s, at = await self._request(Read(Reading.SONARS), Sonars)
         times = tuple(at - age for age in s.ages)
+        self._note_pose(at - s.age, s.pose)
         return SonarScan(time=at - s.age, ranges=s.ranges, times=times, pose=s.pose)
 
     async def read_infrared(self) -> InfraredScan:

@@ -1,9 +1,15 @@
-"""Byte links for the asyncio shells: a serial port by pyserial URL (through
-pyserial-asyncio) or the master side of a pseudo-terminal made here.
+"""Byte links for the asyncio shells: a serial port by pyserial URL or the master
+side of a pseudo-terminal made here.
 
-Both come back as a :class:`Link` (``write``, ``close``) that calls ``on_data`` with
+All come back as a :class:`Link` (``write``, ``close``) that calls ``on_data`` with
 every chunk received and ``on_lost`` once when the link ends.  Nothing here blocks
 the event loop except opening a port (one ``open`` call).
+
+A port with a file descriptor (a device, ``socket://``) is watched by the event loop
+through pyserial-asyncio.  One without (``loop://``, ``rfc2217://``, any URL
+handler that is not file-based), which pyserial-asyncio cannot watch, gets a
+:class:`ThreadedLink`: a reader thread and a writer thread do pyserial's blocking
+calls and hand the bytes to the event loop.
 
 A :class:`PseudoTerminal` keeps its own slave side open for as long as it lives, so
 a client may close the port and open it again (reading the master never sees the
@@ -14,7 +20,10 @@ translated before a client has configured it.
 from __future__ import annotations
 
 import asyncio
+import logging
 import os
+import queue
+import threading
 import tty
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -24,6 +33,14 @@ import serial_asyncio
 
 OnData = Callable[[bytes], None]
 OnLost = Callable[[Exception | None], None]
+
+log = logging.getLogger(__name__)
+
+READ_TIMEOUT = 0.05
+"""Seconds a :class:`ThreadedLink` read blocks at most: how soon closing takes effect
+on a port that cannot cancel a read."""
+WRITE_GRACE = 1.0
+"""Seconds closing waits for a write in progress to finish."""
 
 
 class Link(Protocol):
@@ -101,11 +118,103 @@ async def open_link(
             asyncio.BaseProtocol, os.fdopen(os.dup(port.master), "wb", buffering=0)
         )
         return _PtyLink(reader, writer)
-    if port.startswith("loop://"):
-        # pyserial's loop:// has no file descriptor for the event loop to watch.
-        raise serial.SerialException("loop:// cannot be used with asyncio (no file descriptor)")
-    transport, _ = await serial_asyncio.create_serial_connection(
-        loop, lambda: forward, port, baudrate=baudrate, **serial_options
-    )
-    link: Link = transport
+    instance = serial.serial_for_url(port, baudrate=baudrate, **serial_options)
+    try:
+        instance.fileno()
+    except (OSError, ValueError, AttributeError):  # io.UnsupportedOperation is both
+        return ThreadedLink(loop, instance, on_data, on_lost)
+    link: Link = serial_asyncio.SerialTransport(loop, forward, instance)
     return link
+
+
+class ThreadedLink:
+    """A :class:`Link` over a pyserial port the event loop cannot watch (no file
+    descriptor).  A reader thread reads with a short timeout (``READ_TIMEOUT``, and
+    ``cancel_read`` where the port has it) and hands each chunk to the event loop; a
+    writer thread writes what :meth:`write` queued.  :meth:`close` returns at once;
+    the reader thread closes the port within a read timeout, then ``on_lost`` is
+    called on the event loop, once, as for any other link.  An error in either
+    thread ends the link the same way, with that error."""
+
+    def __init__(
+        self,
+        loop: asyncio.AbstractEventLoop,
+        port: serial.SerialBase,
+        on_data: OnData,
+        on_lost: OnLost,
+    ) -> None:
+        self._loop = loop
+        self._port = port
+        self._on_data = on_data
+        self._on_lost = on_lost
+        self._closing = threading.Event()
+        self._ending = threading.Lock()
+        self._error: Exception | None = None
+        self._outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        port.timeout = READ_TIMEOUT
+        name = f"serial {port.name}"
+        self._writer = threading.Thread(target=self._write_all, name=f"{name} writer", daemon=True)
+        self._reader = threading.Thread(target=self._read_all, name=f"{name} reader", daemon=True)
+        self._writer.start()
+        self._reader.start()
+
+    def write(self, data: bytes) -> None:
+        if data and not self._closing.is_set():
+            self._outbox.put(bytes(data))
+
+    def close(self) -> None:
+        self._end(None)
+
+    # ---- the threads (and what they share with the event loop) -------------------
+
+    def _end(self, error: Exception | None) -> None:
+        with self._ending:
+            if self._closing.is_set():
+                return
+            self._error = error
+            self._closing.set()
+        self._outbox.put(None)
+        cancel = getattr(self._port, "cancel_read", None)
+        if cancel is not None:
+            try:
+                cancel()
+            except (OSError, ValueError) as exc:  # the port is failing anyway
+                log.debug("%s: cancel_read: %s", self._port.name, exc)
+
+    def _write_all(self) -> None:
+        while (data := self._outbox.get()) is not None:
+            try:
+                self._port.write(data)
+            except (OSError, ValueError) as exc:  # SerialException is an OSError
+                self._end(exc)
+                return
+
+    def _read_all(self) -> None:
+        while not self._closing.is_set():
+            try:
+                data = self._port.read(1)  # blocks for READ_TIMEOUT at most
+                waiting = self._port.in_waiting if data else 0
+                if waiting:
+                    data += self._port.read(waiting)
+            except (OSError, ValueError) as exc:
+                self._end(exc)
+                break
+            if data and not self._call(self._deliver, data):
+                self._end(None)  # the event loop is gone
+        self._writer.join(WRITE_GRACE)  # a write stuck past it fails when the port closes
+        try:
+            self._port.close()
+        except (OSError, ValueError) as exc:
+            log.debug("%s: close: %s", self._port.name, exc)
+        self._call(self._on_lost, self._error)
+
+    def _call(self, callback: Callable[..., None], *args: object) -> bool:
+        try:
+            self._loop.call_soon_threadsafe(callback, *args)
+        except RuntimeError:  # the event loop was closed
+            return False
+        return True
+
+    def _deliver(self, data: bytes) -> None:
+        if not self._closing.is_set():  # as a closed transport, nothing after close()
+            self._on_data(data)
