@@ -128,6 +128,7 @@ class SimulatedRobot:
         self._turn_left = 0.0  # rad still to turn
         self._resume = 0.0  # linear speed to resume after the turn
         self._blocked = False
+        self._contact_bumper: int | None = None
         self._epoch: float | None = None
         self._steps = 0
         self._sample_every = max(1, round(self.config.telemetry_period / self.config.dt))
@@ -265,9 +266,18 @@ class SimulatedRobot:
 
     async def read_bumpers(self) -> BumperState:
         now = self._catch_up()
-        state = BumperState(time=now, pressed=tuple(self.sensors.bumpers(*self._true).tolist()))
+        state = BumperState(time=now, pressed=self._pressed())
         self._record(state)
         return state
+
+    def _pressed(self) -> tuple[bool, ...]:
+        """The bumpers: those whose probes sense a wall, and while the body is
+        blocked against a wall, always the one at the contact (a wall's end can
+        touch a bumper between its probes)."""
+        pressed = self.sensors.bumpers(*self._true).tolist()
+        if self._blocked and self._contact_bumper is not None:
+            pressed[self._contact_bumper] = True
+        return tuple(pressed)
 
     # -- the simulation ----------------------------------------------------------------
 
@@ -376,7 +386,9 @@ class SimulatedRobot:
         self._halt()
         if not self._blocked:
             labels = self.world.segments.labels
-            pressed = tuple(self.sensors.bumpers(*self._true).tolist())
+            self._contact_bumper = self._bumper_towards(walls)
+            self._blocked = True
+            pressed = self._pressed()
             self._record(
                 CollisionRecord(
                     time=self.time,
@@ -387,6 +399,24 @@ class SimulatedRobot:
                 )
             )
         self._blocked = True
+
+    def _bumper_towards(self, walls: IntArray) -> int:
+        """The bumper facing the nearest point of the walls touched: the half side
+        of the body that point lies beyond (bumper 0 = front-left half of the
+        front, then counter-clockwise, as the probes number them)."""
+        seg = self.world.segments
+        x, y, heading = self._true
+        a, e = seg.a[walls], seg.e[walls]
+        centre = np.array([x, y])
+        t = np.clip(((centre - a) * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-300), 0, 1)
+        points = a + t[:, None] * e
+        dx, dy = points[np.argmin(np.hypot(*(points - centre).T))] - centre
+        c, s = math.cos(heading), math.sin(heading)
+        u, v = c * dx + s * dy, -s * dx + c * dy  # robot frame: u ahead, v to the left
+        drive = self.config.drive
+        if abs(u) / drive.length >= abs(v) / drive.width:  # the front or the rear
+            return (0 if v >= 0 else 7) if u > 0 else (3 if v >= 0 else 4)
+        return (1 if u >= 0 else 2) if v > 0 else (6 if u >= 0 else 5)
 
     def _poses_at(self, times: list[float]) -> FloatArray:
         """The true pose at each time (the last step at or before it)."""
