@@ -98,7 +98,11 @@ def test_door_finder_reports_no_door_along_a_plain_wall() -> None:
 def test_steer_is_a_pure_decision() -> None:
     cfg = SeekerConfig()
     assert steer(Pose(0, 0, 0), (5, 0), cfg) is None
-    assert steer(Pose(0, 0, 0), (0.1, 0.1), cfg) == ("STOP", 0.0)
+    assert steer(Pose(0, 0, 0), (0.08, 0.05), cfg) == ("STOP", 0.0)  # within 0.12 m
+    # Held on its heading it would pass 0.5 m wide of a goal 5 m ahead: it turns.
+    name, angle = steer(Pose(0, 0, 0), (5, 0.5), cfg) or ("", 0.0)
+    assert name == "TURN-LEFT" and angle == pytest.approx(math.degrees(math.atan2(0.5, 5)))
+    assert steer(Pose(0, 0, 0), (5, 0.1), cfg) is None  # 1.1 degrees: let be
     assert steer(Pose(0, 0, 0), (0, 5), cfg) == ("TURN-LEFT", 45.0)
     name, angle = steer(Pose(0, 0, 0), (5, -2), cfg) or ("", 0.0)
     assert name == "TURN-RIGHT" and angle == pytest.approx(math.degrees(math.atan2(2, 5)))

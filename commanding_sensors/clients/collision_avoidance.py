@@ -215,6 +215,7 @@ class AvoidanceConfig(BaseModel):
 _OPPOSITE = {"TURN-LEFT": "TURN-RIGHT", "TURN-RIGHT": "TURN-LEFT"}
 _FRONT_BUMPERS = frozenset({0, 1, 6, 7})
 _REAR_BUMPERS = frozenset({2, 3, 4, 5})
+_RIGHT_BUMPERS = frozenset({4, 5, 6, 7})
 
 
 class CollisionAvoidance:
@@ -240,6 +241,7 @@ class CollisionAvoidance:
         self.fired = 0
         self._shift: tuple[str, str, float] | None = None
         self._rotated_at = -1.0
+        self._contact: str | None = None  # the turn away from the last bumper contact
 
     def prefer(self, distances: Distances) -> Turn:
         """The TURN-L/R rule (see the module's docstring)."""
@@ -261,6 +263,12 @@ class CollisionAvoidance:
         bumpers = frame.bumpers
         if bumpers is not None and motion is Motion.STOPPED and any(bumpers.pressed):
             return self._recover(bumpers.pressed)
+        if self._contact is not None and bumpers is not None and not any(bumpers.pressed):
+            # Backed off a contact: turn away from the side that touched, so that
+            # the way back to the goal does not run into the same corner again.
+            away, self._contact = self._contact, None
+            if motion is Motion.BACKWARD:
+                return self._turn(away, self.config.turn_angle)
         if motion is not Motion.FORWARD and motion is not Motion.BACKWARD:
             if motion is Motion.ROTATING:
                 self._rotated_at = frame.time
@@ -314,6 +322,8 @@ class CollisionAvoidance:
         touching = {i for i, p in enumerate(pressed) if p}
         front, rear = bool(touching & _FRONT_BUMPERS), bool(touching & _REAR_BUMPERS)
         speed = self.config.recovery_speed
+        right = bool(touching & _RIGHT_BUMPERS)
+        self._contact = "TURN-LEFT" if right else "TURN-RIGHT"
         if front and not rear:
             return Command.go_backward(speed)
         if rear and not front:

@@ -33,10 +33,13 @@ NAME = "Goal Seeker"
 class SeekerConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    tolerance: Annotated[float, Field(gt=0)] = 0.2
+    tolerance: Annotated[float, Field(gt=0)] = 0.12
     """m: closer than this to the goal is there (it stops the robot)"""
     turn_above: Annotated[float, Field(gt=0, le=180)] = 20.0
-    """degrees of bearing error below which it does not turn"""
+    """degrees of bearing error it always turns for"""
+    miss: Annotated[float, Field(gt=0)] = 0.06
+    """m: it also turns when the robot, held on its heading, would pass the goal
+    wider than this (bearing errors under 2 degrees are let be)"""
     max_turn: Annotated[float, Field(gt=0, le=180)] = 45.0
     """degrees: the largest turn it asks for at once"""
     period: Annotated[float, Field(ge=0)] = 3.0
@@ -57,8 +60,11 @@ def steer(pose: Pose, goal: tuple[float, float], config: SeekerConfig) -> tuple[
     dx, dy = goal[0] - pose.x, goal[1] - pose.y
     if math.hypot(dx, dy) < config.tolerance:
         return "STOP", 0.0
+    distance = math.hypot(dx, dy)
     error = math.degrees(math.remainder(math.atan2(dy, dx) - pose.heading, math.tau))
-    if abs(error) <= config.turn_above:
+    # Tolerated: what keeps the pass within `miss` of the goal, at most turn_above.
+    tolerated = min(config.turn_above, math.degrees(math.asin(min(1.0, config.miss / distance))))
+    if abs(error) <= max(tolerated, 2.0):
         return None
     angle = min(abs(error), config.max_turn)
     return ("TURN-LEFT" if error > 0 else "TURN-RIGHT"), angle
