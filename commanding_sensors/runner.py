@@ -28,16 +28,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pydantic import BaseModel
 
 from . import clock
 from .commands import Outcome, Verdict
 from .figures import FiguresUnavailable, plot_trace
 from .live import LiveView, open_live_view
-from .robot import Pose, Robot
+from .robot import Pose, Robot, RobotError
 from .sensing import Reactor, SensorHub
 from .server import Server, ServerRecord, Subscription
-from .sim import SimConfig, SimulatedRobot, World
+from .sim import SimConfig, SimulatedRobot, World, WorldError
 from .sim.sensors import SonarConfig
 from .trace import ClientEntry, Trace, TraceHeader, TracingRobot, write_trace
 
@@ -51,9 +52,13 @@ class Experiment:
     """What to run.
 
     ``clients(world)`` makes the reactors to attach, highest priority first (the
-    roster's order).  ``finished(robot, clients)`` may end the run early (the goal
-    reached, a door passed): it gets the simulated robot (the truth) and the
-    reactors; ``check(result)`` returns what went wrong, empty on success.
+    roster's order).  ``finished(pose, clients)`` may end the run early (the goal
+    reached, a door passed): it gets the best pose known (the truth on the
+    simulator, the odometry in the world frame over a serial link) and the
+    reactors.  ``check(result)`` returns what went wrong, empty on success.
+    ``start_jitter`` (metres, degrees): on the simulator each seed puts the robot
+    at the world's start give or take up to this much, as no robot is ever put
+    down exactly; the robot still believes it is exactly at the start.
     """
 
     name: str
@@ -62,7 +67,8 @@ class Experiment:
     clients: Callable[[World], Sequence[Reactor]]
     duration: float = 120.0
     check: Callable[[RunResult], list[str]] = lambda result: []
-    finished: Callable[[SimulatedRobot, Sequence[Reactor]], bool] | None = None
+    finished: Callable[[Pose, Sequence[Reactor]], bool] | None = None
+    start_jitter: tuple[float, float] = (0.03, 0.5)
 
 
 @dataclass
@@ -74,6 +80,8 @@ class RunResult:
     sim_seconds: float
     wall_seconds: float
     failures: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    """What could not be judged (e.g. anything needing the truth, over serial)."""
     trace_path: Path | None = None
     plot_path: Path | None = None
 
@@ -82,8 +90,21 @@ class RunResult:
         return not self.failures
 
     @property
+    def has_truth(self) -> bool:
+        """True when the run knows the true pose (the simulator), not only odometry."""
+        return bool(self.trace.of_kind("pose"))
+
+    @property
     def collisions(self) -> int:
-        return len(self.trace.of_kind("collision"))
+        """Collisions on the simulator; over a serial link, the bumper contacts (the
+        times the ``bumpers`` emergency exit fired)."""
+        if self.has_truth:
+            return len(self.trace.of_kind("collision"))
+        return sum(
+            1
+            for n in self.trace.of_kind("notice")
+            if n.event == "emergency" and n.client == "bumpers"
+        )
 
     @property
     def true_path(self) -> list[Pose]:
@@ -93,12 +114,7 @@ class RunResult:
     @property
     def odometry_path(self) -> list[Pose]:
         """The odometry of every state reading, in the world frame."""
-        x0, y0, h0 = self.world.start
-        c, s = math.cos(h0), math.sin(h0)
-        return [
-            Pose(x0 + c * x - s * y, y0 + s * x + c * y, h0 + h)
-            for x, y, h in (state.pose for state in self.trace.of_kind("state"))
-        ]
+        return [to_world(self.world.start, s.pose) for s in self.trace.of_kind("state")]
 
     @property
     def path(self) -> list[Pose]:
@@ -144,6 +160,22 @@ class RunResult:
         return False
 
 
+def to_world(start: Pose, odometry: Pose) -> Pose:
+    """An odometry pose in the world frame: the robot believes it started at ``start``."""
+    x0, y0, h0 = start
+    x, y, h = odometry
+    c, s = math.cos(h0), math.sin(h0)
+    return Pose(x0 + c * x - s * y, y0 + s * x + c * y, h0 + h)
+
+
+def jittered(start: Pose, seed: int, jitter: tuple[float, float]) -> Pose:
+    """``start`` moved by up to ``jitter`` (metres, degrees), drawn from ``seed``."""
+    rng = np.random.default_rng([seed, 0x5EED])
+    dx, dy = rng.uniform(-jitter[0], jitter[0], size=2)
+    dh = math.radians(float(rng.uniform(-jitter[1], jitter[1])))
+    return Pose(start.x + float(dx), start.y + float(dy), start.heading + dh)
+
+
 def parse_robot(spec: str) -> tuple[str, str | None, int]:
     """``sim`` or ``serial:PORT[@BAUD]`` -> (kind, port, baud)."""
     if spec == "sim":
@@ -174,6 +206,10 @@ async def run(
     kind, port, baud = parse_robot(robot)
     config = SimConfig(sonar=SonarConfig(noise=0.01 if sonar_noise else 0.0))
     sim = SimulatedRobot(world, seed=seed, realtime=realtime, config=config)
+    start = world.start
+    if kind == "sim" and any(experiment.start_jitter):
+        start = jittered(world.start, seed, experiment.start_jitter)
+        sim.place(*start)
     low_level: Robot
     if kind == "sim":
         low_level = sim
@@ -231,8 +267,12 @@ async def run(
                     next_progress += 5.0
                     print(f"... {loop.time() - started:.0f} of {duration:.0f} s", file=sys.stderr)
                 finished = experiment.finished
-                if finished is not None and kind == "sim" and finished(sim, reactors):
-                    break
+                if finished is not None:
+                    pose = (
+                        sim.true_pose if kind == "sim" else to_world(world.start, _odometry(server))
+                    )
+                    if finished(pose, reactors):
+                        break
     finally:
         if echo is not None:
             server_log.removeHandler(echo)
@@ -244,7 +284,12 @@ async def run(
         robot=robot,
         world=world.spec,
         clients=tuple(roster),
-        config={"duration": duration, "realtime": realtime, "sonar_noise": sonar_noise},
+        config={
+            "duration": duration,
+            "realtime": realtime,
+            "sonar_noise": sonar_noise,
+            "start": list(start),
+        },
     )
     truth: list[BaseModel] = (
         [r for r in sim.telemetry.records if r.kind in ("pose", "collision", "placed")]
@@ -295,7 +340,12 @@ def summary(result: RunResult) -> str:
         f"== {result.experiment.name}: {result.experiment.title}",
         f"seed {result.seed}; {result.sim_seconds:.1f} s of robot time in "
         f"{result.wall_seconds:.2f} s of wall time",
-        f"distance travelled: {result.distance:.2f} m; collisions: {result.collisions}",
+        f"distance travelled: {result.distance:.2f} m; "
+        + (
+            f"collisions: {result.collisions}"
+            if result.has_truth
+            else f"bumper contacts: {result.collisions} (odometry only: no truth over serial)"
+        ),
     ]
     for name, counts in result.verdict_counts().items():
         lines.append(
@@ -308,6 +358,17 @@ def summary(result: RunResult) -> str:
     return "\n".join(lines)
 
 
+def positive_seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds above zero."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a finite number of seconds above 0")
+    return value
+
+
 def _parser(experiment: Experiment) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=f"python -m examples.{experiment.name}", description=experiment.title
@@ -316,7 +377,7 @@ def _parser(experiment: Experiment) -> argparse.ArgumentParser:
     parser.add_argument("--realtime", action="store_true", help="run with the wall clock")
     parser.add_argument(
         "--duration",
-        type=float,
+        type=positive_seconds,
         default=None,
         help=f"robot seconds (default {experiment.duration:g})",
     )
@@ -345,17 +406,28 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
     except ValueError as error:
         print(error, file=sys.stderr)
         return 2
-    result = run_sync(
-        experiment,
-        seed=args.seed,
-        duration=args.duration,
-        robot=args.robot,
-        realtime=args.realtime,
-        sonar_noise=not args.no_noise,
-        quiet=args.quiet,
-        progress=args.realtime,
-        live=args.realtime and not args.quiet,
-    )
+    if args.robot != "sim":
+        seconds = args.duration or experiment.duration
+        print(
+            f"{args.robot}: a serial robot runs in real time (up to {seconds:g} s); "
+            f"the emulator must serve this experiment's world ({experiment.world.name})",
+            file=sys.stderr,
+        )
+    try:
+        result = run_sync(
+            experiment,
+            seed=args.seed,
+            duration=args.duration,
+            robot=args.robot,
+            realtime=args.realtime,
+            sonar_noise=not args.no_noise,
+            quiet=args.quiet,
+            progress=args.realtime or args.robot != "sim",
+            live=args.realtime and not args.quiet,
+        )
+    except (RobotError, WorldError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     trace_path = args.trace or args.out / f"{experiment.name}-seed{args.seed}.jsonl"
     result.trace_path = write_trace(trace_path, result.trace.header, result.trace.records)
     plot_path = args.plot or trace_path.with_suffix(".png")

@@ -17,10 +17,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from commanding_sensors.clients import CollisionAvoidance, Navigator
+from commanding_sensors.robot import Pose
 from commanding_sensors.runner import Experiment, RunResult, main
 from commanding_sensors.sensing import Reactor
 from commanding_sensors.sensors import ReactionConfig
-from commanding_sensors.sim import SimulatedRobot, World
+from commanding_sensors.sim import World
 
 WORLD = Path(__file__).parent / "worlds" / "hallway.toml"
 END_X = 27.5  # m: the far room of the hallway, past the doorway at x = 24
@@ -44,9 +45,11 @@ def check(result: RunResult) -> list[str]:
         failures.append(f"{result.collisions} collisions")
     reached = max((p.x for p in result.path), default=0.0)
     if reached < END_X:
-        failures.append(f"stopped at x = {reached:.2f} m, short of {END_X} m")
+        failures.append(f"got only to x = {reached:.2f} m, short of {END_X} m")
     mean, largest = centre_deviation(result)
-    if mean > CENTRE_MEAN_BOUND or largest > CENTRE_MAX_BOUND:
+    if not result.has_truth:
+        result.notes.append("the centre line: the odometry drifts, and there is no truth")
+    elif mean > CENTRE_MEAN_BOUND or largest > CENTRE_MAX_BOUND:
         failures.append(
             f"off the centre line by {mean:.2f} m on average, {largest:.2f} m at most "
             f"(bounds {CENTRE_MEAN_BOUND} m, {CENTRE_MAX_BOUND} m)"
@@ -60,8 +63,8 @@ def clients(world: World) -> list[Reactor]:
     return [CollisionAvoidance(sensors=ReactionConfig.for_corridor(WIDTH)), Navigator()]
 
 
-def finished(robot: SimulatedRobot, reactors: Sequence[Reactor]) -> bool:
-    return robot.true_pose.x >= END_X + 0.3  # a little past it: poses are sampled at 10 Hz
+def finished(pose: Pose, reactors: Sequence[Reactor]) -> bool:
+    return pose.x >= END_X + 0.3  # a little past it: poses are sampled at 10 Hz
 
 
 EXPERIMENT = Experiment(

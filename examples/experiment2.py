@@ -17,9 +17,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from commanding_sensors.clients import CollisionAvoidance, GoalSeeker, Navigator, goal_in_odometry
+from commanding_sensors.robot import Pose
 from commanding_sensors.runner import Experiment, RunResult, main
 from commanding_sensors.sensing import Reactor
-from commanding_sensors.sim import SimulatedRobot, World
+from commanding_sensors.sim import World
 
 WORLD = Path(__file__).parent / "worlds" / "wall_between.toml"
 REACH = 0.3  # m: how close to the goal counts as reaching it
@@ -32,7 +33,7 @@ def clients(world: World) -> list[Reactor]:
     return [CollisionAvoidance(), seeker, Navigator()]
 
 
-def finished(robot: SimulatedRobot, reactors: Sequence[Reactor]) -> bool:
+def finished(pose: Pose, reactors: Sequence[Reactor]) -> bool:
     return any(isinstance(r, GoalSeeker) and r.reached for r in reactors)
 
 

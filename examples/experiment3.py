@@ -16,10 +16,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from commanding_sensors.clients import CollisionAvoidance, DoorFinder, Navigator
+from commanding_sensors.robot import Pose
 from commanding_sensors.runner import Experiment, RunResult, main
 from commanding_sensors.sensing import Reactor
 from commanding_sensors.sensors import ReactionConfig
-from commanding_sensors.sim import SimulatedRobot, World
+from commanding_sensors.sim import World
 
 WORLD = Path(__file__).parent / "worlds" / "two_doors.toml"
 WIDTH = 2.4  # m: the hallway's width, between y = 0 and y = 2.4
@@ -34,7 +35,7 @@ def clients(world: World) -> list[Reactor]:
     ]
 
 
-def finished(robot: SimulatedRobot, reactors: Sequence[Reactor]) -> bool:
+def finished(pose: Pose, reactors: Sequence[Reactor]) -> bool:
     return any(isinstance(r, DoorFinder) and r.passed for r in reactors)
 
 

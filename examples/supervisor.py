@@ -80,7 +80,7 @@ async def main(seed: int, realtime: bool, quiet: bool, duration: float) -> int:
     async with Server(robot) as server:
         stream = server.subscribe()
         printer = asyncio.create_task(show(stream, quiet))
-        print("Server Starts as process 0")
+        print("Server starts as process 0")
         async with SensorHub(server) as hub:
             loop = asyncio.get_running_loop()
             halted = asyncio.Event()
