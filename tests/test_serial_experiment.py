@@ -6,6 +6,7 @@ short stretch of the hallway."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -14,7 +15,10 @@ from commanding_sensors import SimulatedRobot, World, clock
 from commanding_sensors.robot import Pose
 from commanding_sensors.runner import RunResult, run, run_sync
 from commanding_sensors.serial.emulator import serve
-from examples.experiment1 import EXPERIMENT
+from examples import experiment1
+
+# The emulator puts its robot exactly at the start: so does the in-process run here.
+EXPERIMENT = dataclasses.replace(experiment1.EXPERIMENT, start_jitter=(0.0, 0.0))
 
 SECONDS = 10.0
 SEED = 1
