@@ -5,7 +5,9 @@ Prints one JSON line with, for 1, 10 and 100 clients:
 - ``latency_us``: submit-to-``execute`` latency (p50, p99, microseconds) while each
   client submits at random moments (uniform gaps of 0 to ``GAP`` seconds);
 - ``decisions_per_s``: decisions per second while every client submits its next
-  command as soon as it has its last verdict (a flood);
+  command as soon as it has its last verdict (a flood).  With n clients flooding,
+  each decision settles about n commands at once, so decisions per second fall as
+  n grows while ``commands_per_s`` (commands answered per second) rises;
 
 and, measured in the same run, the baseline: the p50 and p99 of a bare
 ``asyncio.Queue`` hand-off between two tasks at the same random moments; and the
@@ -152,6 +154,7 @@ async def main() -> dict[str, object]:
     baseline = await queue_handoff(LATENCY_SAMPLES)
     report: dict[str, object] = {"benchmark": "arbitration", "queue_handoff_us": baseline}
     for clients in (1, 10, 100):
+        print(f"... {clients} clients", file=sys.stderr)
         lat = await latency(clients, LATENCY_SAMPLES)
         fl = await flood(clients, FLOOD_SECONDS)
         report[f"clients_{clients}"] = {
@@ -159,6 +162,7 @@ async def main() -> dict[str, object]:
             "decisions_per_s": fl["decisions_per_s"],
             "commands_per_s": fl["commands_per_s"],
         }
+    print(f"... {MEMORY_COMMANDS:,} commands for the memory figure", file=sys.stderr)
     memory = await flood(10, seconds=1e9, commands=MEMORY_COMMANDS)
     report["memory"] = {
         "commands": memory["commands"],

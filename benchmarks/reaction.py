@@ -111,6 +111,8 @@ def main() -> None:
                 "clients_40": many,
                 "p99_ratio_40_to_4": round(many["p99_ms"] / few["p99_ms"], 2),
                 "target": "p99 < 1 ms; 40 clients at most 2x 4 clients",
+                "meets_target": max(few["p99_ms"], many["p99_ms"]) < 1.0
+                and many["p99_ms"] <= 2 * few["p99_ms"],
             }
         )
     )

@@ -52,9 +52,19 @@ def table(rows: list[tuple[Experiment, list[RunResult]]]) -> str:
     return "\n".join(lines)
 
 
+def at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value}: give at least 1 seed")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m examples.campaign", description=__doc__)
-    parser.add_argument("--seeds", type=int, default=20, help="runs per experiment (20)")
+    parser.add_argument("--seeds", type=at_least_one, default=20, help="runs per experiment (20)")
     parser.add_argument("--first", type=int, default=1, help="first seed (1)")
     parser.add_argument("--only", choices=NAMES, default=None, help="one experiment only")
     args = parser.parse_args(argv)

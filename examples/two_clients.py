@@ -14,6 +14,7 @@ import logging
 from pathlib import Path
 
 from commanding_sensors import Client, Command, Server, SimulatedRobot, World, clock
+from commanding_sensors.runner import positive_seconds
 
 WORLD = Path(__file__).parent / "worlds" / "wall_between.toml"
 
@@ -45,10 +46,14 @@ async def main(seconds: float, realtime: bool, seed: int) -> None:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds")
+    parser = argparse.ArgumentParser(
+        prog="python -m examples.two_clients", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument(
+        "--duration", type=positive_seconds, default=20.0, help="robot seconds (default 20)"
+    )
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--realtime", action="store_true", help="advance with the wall clock")
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    clock.run(main(args.seconds, args.realtime, args.seed), realtime=args.realtime)
+    clock.run(main(args.duration, args.realtime, args.seed), realtime=args.realtime)
