@@ -1,6 +1,12 @@
 """``python -m commanding_sensors.emulator``: the simulator (or ``--robot recording``)
-behind the serial protocol on a new pseudo-terminal; prints the port's path.
-See :mod:`commanding_sensors.serial.emulator`."""
+behind the serial protocol on a new pseudo-terminal; prints the port's path::
+
+    python -m commanding_sensors.emulator --experiment experiment2   # prints PORT
+    python -m examples.experiment2 --robot serial:PORT               # real time
+
+``--experiment`` serves that experiment's world (``--world`` any other);
+``--keep-pose`` keeps the simulated robot where the last session left it instead
+of putting it back at the start.  See :mod:`commanding_sensors.serial.emulator`."""
 
 from .serial.emulator import main
 

@@ -4,7 +4,21 @@ served behind it, on a new pseudo-terminal or on a given port.
 :class:`Emulator` is the controller's logic (sessions, at-most-once commands,
 ``STOP`` overtaking, the watchdog); :func:`serve` puts it on a link and owns its
 tasks.  ``python -m commanding_sensors.emulator`` runs the simulator behind a new
-pseudo-terminal and prints the port's path on the first line of its output.
+pseudo-terminal and prints the port's path on the first line of its output (and,
+on stderr, which world it serves).
+
+Running an experiment over the emulator (``docs/protocol.md``, "Running an
+experiment over the emulator")::
+
+    python -m commanding_sensors.emulator --experiment experiment2   # prints PORT
+    python -m examples.experiment2 --robot serial:PORT               # real time
+
+``--experiment`` picks that experiment's world from ``examples/worlds`` (of the
+checkout holding this package, else of the current directory); ``--world`` any
+other.  ``--seed`` is the emulator's own: an experiment's ``--seed`` does not reach
+it.  Each new session (a new driver's ``HELLO``) puts the simulated robot back at
+its world's start, at rest, odometry zeroed (:func:`back_to_start`), unless
+``--keep-pose``: a convenience of the simulator's; a real robot stays where it is.
 """
 
 from __future__ import annotations
@@ -13,11 +27,13 @@ import argparse
 import asyncio
 import contextlib
 import logging
+import math
 import signal
 import sys
 from collections import OrderedDict
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from ..commands import Command, CommandName
 from ..robot import INFRARED_COUNT, SONAR_COUNT, Robot, RobotError
@@ -47,6 +63,13 @@ log = logging.getLogger(__name__)
 MEMORY = 64
 """How many commands' sequence numbers a session remembers."""
 BUMPER_COUNT = 8
+RECONNECT_WINDOW = 256
+"""A ``HELLO`` whose sequence number is at most this far past the last frame heard
+is the same driver coming back after an outage (a driver goes on numbering where
+it was; a new one starts at a random number): it does not start a new session for
+:attr:`Emulator.on_session`."""
+
+OnSession = Callable[[], Awaitable[None]]
 
 
 @dataclass
@@ -60,6 +83,9 @@ class EmulatorStats:
     """``ERROR`` replies sent."""
     watchdog_stops: int = 0
     sessions: int = 0
+    """``HELLO`` requests answered (a driver coming back after an outage says it again)."""
+    new_sessions: int = 0
+    """``HELLO`` requests that started a new session (a new driver, not one coming back)."""
 
 
 class Emulator:
@@ -69,6 +95,13 @@ class Emulator:
     stopped (``None``: never).  Call :meth:`feed` with received bytes; replies go to
     the ``write`` callable given to :meth:`run`, which carries out the requests
     until it is cancelled.
+
+    ``on_session``: awaited on the ``HELLO`` of each new session, after the robot
+    has stopped and before ``WELCOME`` (an error in it is the ``HELLO``'s
+    ``ERROR ROBOT_ERROR``); e.g. :func:`back_to_start` for a simulator.  A
+    ``HELLO`` from the driver of the last session coming back after an outage
+    (its sequence numbers go on, see :data:`RECONNECT_WINDOW`) is not a new one:
+    the robot stays where it is.
     """
 
     def __init__(
@@ -78,15 +111,18 @@ class Emulator:
         watchdog: float | None = 2.0,
         bumpers: int = BUMPER_COUNT,
         codec: Codec | None = None,
+        on_session: OnSession | None = None,
     ) -> None:
         self.robot = robot
+        self.on_session = on_session
         self.watchdog = watchdog
         self.bumpers = bumpers
         self.codec = codec or Codec()
         self.stats = EmulatorStats()
         self.connected = False
         self._memory: OrderedDict[int, bytes | None] = OrderedDict()
-        self._queue: asyncio.Queue[tuple[int, Message]] = asyncio.Queue()
+        self._queue: asyncio.Queue[tuple[int, Message, bool]] = asyncio.Queue()
+        self._last_seq: int | None = None
         self._write: Callable[[bytes], None] | None = None
         self._stops: set[asyncio.Task[None]] = set()
         self._heard = 0.0
@@ -99,6 +135,7 @@ class Emulator:
             self._heard = asyncio.get_running_loop().time()
             self._tripped = False
             self._dispatch(received.seq, received.message)
+            self._last_seq = received.seq
 
     def _dispatch(self, seq: int, message: Message | Malformed) -> None:
         self.stats.requests += 1
@@ -106,10 +143,21 @@ class Emulator:
             code = ErrorCode.UNKNOWN_TYPE if message.unknown_type else ErrorCode.BAD_PAYLOAD
             self._reply(seq, Error(code, message.reason))
             return
+        new_session = False
         if isinstance(message, Hello):
             self.connected = True
             self.stats.sessions += 1
             self._memory.clear()
+            new_session = not self._continues(seq)
+            if new_session:
+                self.stats.new_sessions += 1
+            elif self.on_session is not None:
+                log.warning(
+                    "emulator: HELLO %d goes on from %s: the same driver coming back; "
+                    "the robot stays where it is",
+                    seq,
+                    self._last_seq,
+                )
         elif not self.connected:
             self._reply(seq, Error(ErrorCode.NOT_CONNECTED, "say HELLO first"))
             return
@@ -124,11 +172,17 @@ class Emulator:
             while len(self._memory) > MEMORY:
                 self._memory.popitem(last=False)
             if message.command.name is CommandName.STOP:
-                task = asyncio.get_running_loop().create_task(self._handle(seq, message))
+                task = asyncio.get_running_loop().create_task(self._handle(seq, message, False))
                 self._stops.add(task)
                 task.add_done_callback(self._stops.discard)
                 return
-        self._queue.put_nowait((seq, message))
+        self._queue.put_nowait((seq, message, new_session))
+
+    def _continues(self, seq: int) -> bool:
+        """Whether a ``HELLO`` numbered ``seq`` goes on from the last frame heard."""
+        if self._last_seq is None:
+            return False
+        return (seq - self._last_seq) % 65536 <= RECONNECT_WINDOW
 
     # ---- carrying out ------------------------------------------------------------
 
@@ -142,8 +196,8 @@ class Emulator:
                 if self.watchdog is not None:
                     group.create_task(self._watch(self.watchdog))
                 while True:
-                    seq, message = await self._queue.get()
-                    await self._handle(seq, message)
+                    seq, message, new_session = await self._queue.get()
+                    await self._handle(seq, message, new_session)
         finally:
             self._write = None
             for task in list(self._stops):
@@ -151,9 +205,9 @@ class Emulator:
             with contextlib.suppress(Exception):
                 await asyncio.shield(self.robot.stop())
 
-    async def _handle(self, seq: int, message: Message) -> None:
+    async def _handle(self, seq: int, message: Message, new_session: bool) -> None:
         try:
-            reply = await self._carry_out(message)
+            reply = await self._carry_out(message, new_session)
         except RobotError as exc:
             reply = Error(ErrorCode.ROBOT_ERROR, str(exc))
         except Exception as exc:  # a bug behind the robot must not end the emulator
@@ -163,12 +217,14 @@ class Emulator:
         if isinstance(message, Execute) and seq in self._memory:
             self._memory[seq] = frame
 
-    async def _carry_out(self, message: Message) -> Reply:
+    async def _carry_out(self, message: Message, new_session: bool = False) -> Reply:
         robot = self.robot
         now = asyncio.get_running_loop().time
         match message:
             case Hello(version):
                 await robot.stop()
+                if new_session and self.on_session is not None:
+                    await self.on_session()
                 if version != VERSION:
                     log.warning("emulator: driver speaks version %d, this is %d", version, VERSION)
                 return Welcome(VERSION, SONAR_COUNT, INFRARED_COUNT, self.bumpers)
@@ -241,14 +297,16 @@ async def serve(
     *,
     baudrate: int = 9600,
     watchdog: float | None = 2.0,
+    on_session: OnSession | None = None,
 ) -> AsyncIterator[Served]:
     """Serve ``robot`` on ``port``: a pyserial URL, an existing
     :class:`PseudoTerminal` (left open on exit, so a new emulator can take over the
     same "cable"), or ``None`` for a new pseudo-terminal (closed on exit).
+    ``on_session``: see :class:`Emulator`.
     Leaving the block stops the robot and ends the emulator's tasks."""
     own = port is None
     where = PseudoTerminal() if port is None else port
-    emulator = Emulator(robot, watchdog=watchdog)
+    emulator = Emulator(robot, watchdog=watchdog, on_session=on_session)
     lost = asyncio.Event()
 
     def on_lost(exc: Exception | None) -> None:
@@ -275,38 +333,143 @@ async def serve(
             where.close()
 
 
+def back_to_start(robot: Robot) -> OnSession | None:
+    """A session hook for :class:`Emulator` that puts a simulated robot back where a
+    freshly started simulator is: at its world's start pose, at rest, with its
+    odometry zeroed (a ``RESET``).  For a robot with a ``place(x, y, heading)``
+    method and a ``world.start`` pose (a :class:`~commanding_sensors.sim.SimulatedRobot`);
+    ``None`` for any other (a real robot stays where it is)."""
+    place = getattr(robot, "place", None)
+    start = getattr(getattr(robot, "world", None), "start", None)
+    if not callable(place) or start is None:
+        return None
+
+    async def start_over() -> None:
+        place(*start)
+        await robot.execute(Command.reset())
+        log.info("emulator: new session: the robot is back at the start %s", tuple(start))
+
+    return start_over
+
+
 # ---- the command line ----------------------------------------------------------
 
+CHECKOUT = Path(__file__).resolve().parents[2]
+"""The checkout that holds the ``commanding_sensors`` package (its ``examples``)."""
+WORLDS = Path("examples") / "worlds"
+EXPERIMENT_WORLDS = {
+    "experiment1": "hallway.toml",
+    "experiment2": "wall_between.toml",
+    "experiment3": "two_doors.toml",
+}
+"""The world file each ``examples.experimentN`` runs in."""
+DEFAULT_EXPERIMENT = "experiment1"
 
-def _simulator(args: argparse.Namespace) -> Robot:
+
+def experiment_world(experiment: str) -> Path:
+    """The world file of ``examples.<experiment>``: in the checkout that holds this
+    package, else in the current directory (and if in neither, that relative path,
+    for the error to name)."""
+    name = EXPERIMENT_WORLDS[experiment]
+    for base in (CHECKOUT, Path.cwd()):
+        if (base / WORLDS / name).is_file():
+            return base / WORLDS / name
+    return WORLDS / name
+
+
+@dataclass
+class Serving:
+    """What a ``--robot`` factory makes: the robot, the hook awaited on each new
+    session (see :class:`Emulator`), and what is served, in words."""
+
+    robot: Robot
+    on_session: OnSession | None = None
+    about: str = ""
+
+
+def _simulator(args: argparse.Namespace) -> Serving:
     from ..sim import SimulatedRobot, World
 
-    return SimulatedRobot(World.from_toml(args.world), seed=args.seed, realtime=True)
+    path = Path(args.world) if args.world else experiment_world(args.experiment)
+    world = World.from_toml(path)
+    robot = SimulatedRobot(world, seed=args.seed, realtime=True)
+    on_session = None if args.keep_pose else back_to_start(robot)
+    x, y, heading = world.start
+    sessions = (
+        "each session goes on where the last one left the robot"
+        if on_session is None
+        else "each new session starts there"
+    )
+    about = (
+        f"the simulator in {path} (start x={x:g} m, y={y:g} m, heading "
+        f"{math.degrees(heading):g}°; seed {args.seed}; {sessions})"
+    )
+    return Serving(robot, on_session, about)
 
 
-def _recording(args: argparse.Namespace) -> Robot:
+def _recording(args: argparse.Namespace) -> Serving:
     from ..testing import RecordingRobot
 
-    return RecordingRobot(keep=False)
+    return Serving(RecordingRobot(keep=False), None, "a recording robot (no world)")
 
 
-ROBOTS: dict[str, Callable[[argparse.Namespace], Robot]] = {
+ROBOTS: dict[str, Callable[[argparse.Namespace], Serving]] = {
     "sim": _simulator,
     "recording": _recording,
 }
 """Robot factories by ``--robot`` name; add one to serve another robot."""
 
+EPILOG = """\
+Running an experiment over the serial link:
+  python -m commanding_sensors.emulator --experiment experiment2   # prints PORT
+  python -m examples.experiment2 --robot serial:PORT               # in real time
+"""
+
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m commanding_sensors.emulator",
-        description="Serve a robot behind the serial protocol; print the port's path.",
+        description=(
+            "Serve a robot behind the serial protocol; print the port's path "
+            "(the first line of the output) and, on stderr, what is served."
+        ),
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--port", help="serve on this pyserial URL (default: a new pty)")
     parser.add_argument("--baudrate", type=int, default=9600)
     parser.add_argument("--robot", choices=sorted(ROBOTS), default="sim")
-    parser.add_argument("--world", default="examples/worlds/hallway.toml")
-    parser.add_argument("--seed", type=int, default=1)
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument(
+        "--experiment",
+        choices=sorted(EXPERIMENT_WORLDS),
+        default=DEFAULT_EXPERIMENT,
+        help=(
+            "serve the world of examples.EXPERIMENT (default: %(default)s, "
+            "examples/worlds/hallway.toml), from the checkout holding this package "
+            "or else the current directory"
+        ),
+    )
+    where.add_argument("--world", help="serve this world file instead")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=1,
+        help=(
+            "the simulator's random seed (default 1); the emulator's own: an "
+            "experiment's --seed does not reach it over the wire"
+        ),
+    )
+    parser.add_argument(
+        "--keep-pose",
+        action="store_true",
+        help=(
+            "a simulator's convenience, off by default: each new session (a new "
+            "driver's HELLO) puts the simulated robot back at its world's start, at "
+            "rest, odometry zeroed; with --keep-pose it stays where the last session "
+            "left it, as a real robot does"
+        ),
+    )
     parser.add_argument(
         "--watchdog", type=float, default=2.0, help="stop after this silence (s); 0: never"
     )
@@ -314,22 +477,44 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-async def _main(args: argparse.Namespace) -> None:
-    robot = ROBOTS[args.robot](args)
+def _one_line(error: BaseException) -> str:
+    return "; ".join(line.strip() for line in str(error).splitlines() if line.strip())
+
+
+async def _main(args: argparse.Namespace, serving: Serving) -> int:
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
-    async with serve(
-        robot, args.port, baudrate=args.baudrate, watchdog=args.watchdog or None
-    ) as served:
-        print(served.path, flush=True)
-        await stop.wait()
-        s = served.emulator.stats
-        log.info("emulator: %s", s)
+    try:
+        server = serve(
+            serving.robot,
+            args.port,
+            baudrate=args.baudrate,
+            watchdog=args.watchdog or None,
+            on_session=serving.on_session,
+        )
+        async with server as served:
+            print(f"emulator: serving {serving.about}", file=sys.stderr, flush=True)
+            print(served.path, flush=True)
+            await stop.wait()
+            log.info("emulator: %s", served.emulator.stats)
+    except (OSError, ValueError) as error:  # the port cannot be opened
+        print(f"error: {args.port or 'a new pty'}: {_one_line(error)}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def main(argv: list[str] | None = None) -> None:
+    """The command line; exits with status 2 and a one-line ``error: ...`` on stderr
+    when the world or the port is no good."""
     args = parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr)
-    asyncio.run(_main(args))
+    try:
+        serving = ROBOTS[args.robot](args)
+    except (OSError, ValueError) as error:  # WorldError is a ValueError
+        print(f"error: {_one_line(error)}", file=sys.stderr)
+        sys.exit(2)
+    status = asyncio.run(_main(args, serving))
+    if status:
+        sys.exit(status)
