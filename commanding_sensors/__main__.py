@@ -1,5 +1,10 @@
 """``python -m commanding_sensors replay TRACE [--plot PATH]``: redraw a run's figure
-from its trace alone, and print what the trace holds."""
+from its trace alone, and print what the trace holds.
+
+Exit status: 0, the whole trace was drawn; 1, a partial trace was drawn (a bad line,
+whose error is printed as a warning, and the records before it; or no end record:
+the run or the file was cut short) or no figure could be drawn; 2, nothing could be
+loaded (no file, no header)."""
 
 from __future__ import annotations
 
@@ -14,16 +19,30 @@ from .trace import TraceError, read_trace
 
 
 def replay(trace_path: Path, plot: Path | None) -> int:
+    status = 0
     try:
         trace = read_trace(trace_path)
     except TraceError as error:
-        print(f"error: {error}", file=sys.stderr)
-        if error.trace is not None:
-            print(f"({len(error.trace.records)} records before it loaded)", file=sys.stderr)
-        return 2
+        if error.trace is None:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        trace = error.trace
+        print(
+            f"warning: {error}; drawing the {len(trace.records)} records before it "
+            "loaded (a partial trace)",
+            file=sys.stderr,
+        )
+        status = 1
     except OSError as error:
         print(f"error: {trace_path}: {error.strerror}", file=sys.stderr)
         return 2
+    if not trace.complete and status == 0:
+        print(
+            f"warning: {trace_path}: no end record: the run or the file was cut short "
+            "(a partial trace)",
+            file=sys.stderr,
+        )
+        status = 1
     header = trace.header
     kinds = Counter(getattr(r, "kind", "?") for r in trace.records)
     print(
@@ -32,14 +51,16 @@ def replay(trace_path: Path, plot: Path | None) -> int:
     )
     for client in header.clients:
         print(f"{client.name}: client {client.id} (priority {client.priority})")
-    print(", ".join(f"{n} {kind}" for kind, n in sorted(kinds.items())))
+    print(", ".join(f"{n} {kind}" for kind, n in sorted(kinds.items())) or "no records")
+    if trace.end is not None:
+        print(f"ended at {trace.end.time:.1f} s: {trace.end.reason}")
     target = plot or trace_path.with_suffix(".png")
     try:
         print(f"figure: {plot_trace(trace, target)}")
-    except FiguresUnavailable as error:
+    except (FiguresUnavailable, ValueError) as error:  # no matplotlib; no world
         print(f"figure: not drawn ({error})", file=sys.stderr)
         return 1
-    return 0
+    return status
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,8 +1,16 @@
 """Figures like the paper's Figures 5 to 7, drawn from a trace alone.
 
 The world's walls, the robot's true path and its odometry path (put in the world
-frame from the start pose), the sonar echo points along the way, the start and the
-goal, and a mark where each client took control, coloured by client.
+frame from the start pose), the sonar echo points along the way, the start, the end
+of the path and the goal, and a mark where each client took control.
+
+Every figure gives a client the same colour: client 1's is always
+``CLIENT_COLOURS[0]``, client 2's ``CLIENT_COLOURS[1]`` and so on, whatever the
+roster.  The axes show the world's walls and the paths with a margin of
+:data:`MARGIN`; echoes never widen them (an echo is drawn on its sonar cone's axis
+at its range, so a wall seen at the edge of a cone puts it beyond the wall: those
+past the margin are cut off).  The figure follows the world's shape: a long
+hallway gets a wide figure, not a thin strip in a square canvas.
 
 Needs the ``plot`` extra (``pip install -e ".[plot]"``); without it
 :func:`plot_trace` raises :class:`FiguresUnavailable` saying so.
@@ -20,14 +28,46 @@ from .robot import sonar_angles
 from .sim.world import World
 from .trace import Trace
 
-__all__ = ["FiguresUnavailable", "echo_points", "plot_trace", "world_frame_odometry"]
+__all__ = [
+    "CLIENT_COLOURS",
+    "FiguresUnavailable",
+    "client_colour",
+    "draw_trace",
+    "echo_points",
+    "plot_trace",
+    "world_frame_odometry",
+]
 
 HOW_TO_GET_FIGURES = 'figures need matplotlib: pip install -e ".[plot]"'
 RING_RADIUS = 0.25  # m, where the simulated sonars sit (SonarConfig.ring_radius)
+MARGIN = 0.5  # m around the walls and paths
+CLIENT_COLOURS = (
+    "tab:red",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:green",
+    "darkgoldenrod",
+)
+UNKNOWN_CLIENT_COLOUR = "tab:gray"
+DPI = 100
+AXES_WIDTH = 8.0  # in, for a world about as wide as high
+AXES_HEIGHT_RANGE = (2.2, 7.0)  # in: the least, so a hallway stays readable; the most
+AXES_WIDTH_MAX = 18.0  # in: a longer world gets a little thinner than the least height
+LEGEND_WIDTH = 3.2  # in
 
 
 class FiguresUnavailable(RuntimeError):
     """matplotlib is not installed."""
+
+
+def client_colour(client_id: int | None) -> str:
+    """Client ``client_id``'s colour, the same in every figure (grey: unknown)."""
+    if client_id is None or client_id < 1:
+        return UNKNOWN_CLIENT_COLOUR
+    return CLIENT_COLOURS[(client_id - 1) % len(CLIENT_COLOURS)]
 
 
 def _pyplot() -> Any:
@@ -96,24 +136,61 @@ def echo_points(trace: Trace) -> np.ndarray:
     return finite
 
 
-def plot_trace(trace: Trace, path: str | Path, title: str | None = None) -> Path:
-    """Draw the run in ``trace`` to a PNG at ``path``; returns the path."""
+def _limits(world: World, paths: list[np.ndarray]) -> tuple[tuple[float, float], ...]:
+    """``((xmin, xmax), (ymin, ymax))``: the walls, the start, the goal and the
+    paths, with :data:`MARGIN` around them."""
+    seg = world.segments
+    points = [np.asarray(seg.a, dtype=float).reshape(-1, 2)]
+    points.append(np.asarray(seg.b, dtype=float).reshape(-1, 2))
+    points.append(np.array([world.start[:2]], dtype=float))
+    if world.goal is not None:
+        points.append(np.array([[world.goal.x, world.goal.y]], dtype=float))
+    points.extend(p[:, :2] for p in paths if len(p))
+    every = np.concatenate(points)
+    low, high = every.min(axis=0) - MARGIN, every.max(axis=0) + MARGIN
+    return (float(low[0]), float(high[0])), (float(low[1]), float(high[1]))
+
+
+def _axes_size(width: float, height: float) -> tuple[float, float]:
+    """Inches for axes showing ``width`` x ``height`` metres at one scale."""
+    ratio = width / height
+    least, most = AXES_HEIGHT_RANGE
+    w, h = AXES_WIDTH, AXES_WIDTH / ratio
+    if h > most:
+        w, h = most * ratio, most
+    elif h < least:
+        w = min(least * ratio, AXES_WIDTH_MAX)
+        h = w / ratio
+    return w, h
+
+
+def draw_trace(trace: Trace, title: str | None = None) -> Any:
+    """The figure of the run in ``trace`` (a matplotlib ``Figure``; close it with
+    ``matplotlib.pyplot.close`` when done).  :func:`plot_trace` saves it."""
     plt = _pyplot()
     header = trace.header
     if header.world is None:
         raise ValueError("the trace has no world to draw")
     world = World(header.world)
-    fig, ax = plt.subplots(figsize=(10, 6), dpi=110)
+    times, xyh = _true_poses(trace)
+    truth = bool(trace.of_kind("pose"))
+    odo = world_frame_odometry(trace, world) if truth else np.empty((0, 2))
+    (x0, x1), (y0, y1) = _limits(world, [xyh, odo])
+    ax_w, ax_h = _axes_size(x1 - x0, y1 - y0)
+    fig, ax = plt.subplots(figsize=(ax_w + LEGEND_WIDTH, ax_h + 1.2), dpi=DPI, layout="constrained")
     seg = world.segments
     for (ax_, ay_), (bx, by) in zip(seg.a, seg.b, strict=True):
         ax.plot([ax_, bx], [ay_, by], color="black", linewidth=2, solid_capstyle="round")
     echoes = echo_points(trace)
     if len(echoes):
         ax.scatter(
-            echoes[:, 0], echoes[:, 1], s=2, color="tab:gray", alpha=0.4, label="sonar echoes"
+            echoes[:, 0],
+            echoes[:, 1],
+            s=2,
+            color="tab:gray",
+            alpha=0.4,
+            label="sonar echoes (on each cone's axis)",
         )
-    times, xyh = _true_poses(trace)
-    truth = bool(trace.of_kind("pose"))
     if len(times):
         ax.plot(
             xyh[:, 0],
@@ -122,8 +199,7 @@ def plot_trace(trace: Trace, path: str | Path, title: str | None = None) -> Path
             linewidth=1.8,
             label="true path" if truth else "odometry (no truth over serial)",
         )
-    if truth:
-        odo = world_frame_odometry(trace, world)
+    if len(odo):
         ax.plot(
             odo[:, 0],
             odo[:, 1],
@@ -133,31 +209,49 @@ def plot_trace(trace: Trace, path: str | Path, title: str | None = None) -> Path
             label="odometry",
         )
     if len(times):
-        colours = plt.rcParams["axes.prop_cycle"].by_key()["color"][2:]
-        names = [c.name for c in header.clients]
-        shown: set[str] = set()
+        ids = {c.name: c.id for c in header.clients}
+        marks: dict[str, list[tuple[float, float]]] = {}  # by client, in order of first control
         for notice in trace.of_kind("notice"):
-            if notice.event != "control" or notice.client is None:
-                continue
-            index = names.index(notice.client) if notice.client in names else len(names)
-            colour = colours[index % len(colours)]
-            px = float(np.interp(notice.time, times, xyh[:, 0]))
-            py = float(np.interp(notice.time, times, xyh[:, 1]))
-            label = f"control: {notice.client}" if notice.client not in shown else None
-            shown.add(notice.client)
-            ax.scatter([px], [py], s=22, color=colour, zorder=5, label=label)
-    for collision in trace.of_kind("collision"):
+            if notice.event == "control" and notice.client is not None:
+                px = float(np.interp(notice.time, times, xyh[:, 0]))
+                py = float(np.interp(notice.time, times, xyh[:, 1]))
+                marks.setdefault(notice.client, []).append((px, py))
+        for name, points in marks.items():
+            client_id = ids.get(name)
+            named = f" (client {client_id})" if client_id is not None else ""
+            xy = np.array(points)
+            ax.scatter(
+                xy[:, 0],
+                xy[:, 1],
+                s=22,
+                color=client_colour(client_id),
+                zorder=5,
+                label=f"control: {name}{named}",
+            )
+    for number, collision in enumerate(trace.of_kind("collision")):
         ax.scatter(
             [collision.true_pose.x],
             [collision.true_pose.y],
-            marker="x",
+            marker="X",
             s=80,
-            color="red",
+            color="black",
             zorder=6,
+            label="collision" if number == 0 else None,
         )
     ax.scatter(
         [world.start.x], [world.start.y], marker="s", s=70, color="green", zorder=6, label="start"
     )
+    if len(times):
+        ax.scatter(
+            [xyh[-1, 0]],
+            [xyh[-1, 1]],
+            marker="o",
+            s=70,
+            color="tab:blue",
+            edgecolor="black",
+            zorder=6,
+            label="end" if truth else "end (odometry)",
+        )
     if world.goal is not None:
         ax.scatter(
             [world.goal.x],
@@ -169,14 +263,23 @@ def plot_trace(trace: Trace, path: str | Path, title: str | None = None) -> Path
             zorder=6,
             label="goal",
         )
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title or f"{header.experiment} (seed {header.seed}, {header.robot})")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
-    fig.tight_layout()
+    fig.legend(loc="outside right upper", fontsize=8)
+    return fig
+
+
+def plot_trace(trace: Trace, path: str | Path, title: str | None = None) -> Path:
+    """Draw the run in ``trace`` to a PNG at ``path``; returns the path."""
+    fig = draw_trace(trace, title)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path)
+    finally:
+        _pyplot().close(fig)
     return path

@@ -3,17 +3,20 @@
 A trace holds everything needed to redraw a run's figure and to replay it through
 the same clients: the header (trace version, experiment, seed, robot, world,
 clients, configuration), every reading the clients were given (sonar scans, state,
-infrared, bumpers), every verdict, decision and notice of the server, and, on the
-simulator, the true pose, the odometry and every collision.
+infrared; the bumpers only when they change), every verdict, decision and notice of
+the server, on the simulator the true pose, the odometry and every collision, and
+last an end record (:class:`TraceEnd`: when and why the run ended).
 
 Every line is one record with a ``kind`` field; :func:`read_trace` turns a line that
 is not a valid record into a :class:`TraceError` naming its line number, and keeps
-the records before it (``error.trace``).
+the records before it (``error.trace``).  A trace cut cleanly between two lines
+loads without an error but has no end record: :attr:`Trace.complete` says so.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -30,6 +33,7 @@ __all__ = [
     "TRACE_VERSION",
     "ClientEntry",
     "Trace",
+    "TraceEnd",
     "TraceError",
     "TraceHeader",
     "TraceRecord",
@@ -66,8 +70,21 @@ class TraceHeader(BaseModel):
     config: dict[str, Any] = Field(default_factory=dict)
 
 
+class TraceEnd(BaseModel):
+    """The last line of a trace written whole: when the run ended (loop time) and
+    why (``"finished"``: the experiment's goal was met; ``"duration"``: its time
+    was up; ``"interrupted"``: stopped by the user or an error)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    kind: Literal["end"] = "end"
+    time: float
+    reason: str = Field(min_length=1)
+
+
 TraceRecord = Annotated[
     TraceHeader
+    | TraceEnd
     | Verdict
     | Decision
     | Notice
@@ -85,11 +102,20 @@ _RECORD: TypeAdapter[TraceRecord] = TypeAdapter(TraceRecord)
 
 
 class Trace:
-    """A loaded trace: its header and its records in time order."""
+    """A loaded trace: its header, its records in time order and its end record
+    (``None`` if the trace has none: the run was cut short, or the file was)."""
 
-    def __init__(self, header: TraceHeader, records: Sequence[BaseModel]) -> None:
+    def __init__(
+        self, header: TraceHeader, records: Sequence[BaseModel], end: TraceEnd | None = None
+    ) -> None:
         self.header = header
         self.records = list(records)
+        self.end = end
+
+    @property
+    def complete(self) -> bool:
+        """True iff the trace's end record was read (or given)."""
+        return self.end is not None
 
     def of_kind(self, kind: str) -> list[Any]:
         return [r for r in self.records if getattr(r, "kind", None) == kind]
@@ -118,15 +144,29 @@ class TraceError(ValueError):
         self.trace = trace
 
 
-def write_trace(path: str | Path, header: TraceHeader, records: Iterable[BaseModel]) -> Path:
-    """Write ``header`` then ``records`` as JSON lines; returns the path."""
+def write_trace(
+    path: str | Path,
+    header: TraceHeader,
+    records: Iterable[BaseModel],
+    end: TraceEnd | None = None,
+) -> Path:
+    """Write ``header``, ``records`` and, last, ``end`` as JSON lines; returns the
+    path.  Without ``end`` the trace reads back as incomplete."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", encoding="utf-8") as out:
         out.write(header.model_dump_json() + "\n")
         for record in records:
+            if isinstance(record, TraceEnd):
+                raise ValueError("the end record goes in write_trace's end, not its records")
             out.write(record.model_dump_json() + "\n")
+        if end is not None:
+            out.write(end.model_dump_json() + "\n")
     return path
+
+
+_BINARY = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f]")
+"""Characters no JSON line holds (JSON strings escape them): a binary file."""
 
 
 def _why(error: ValidationError | ValueError) -> str:
@@ -139,48 +179,64 @@ def _why(error: ValidationError | ValueError) -> str:
 
 def read_trace(path: str | Path) -> Trace:
     """Load a trace.  Raises :class:`TraceError` at the first bad line (with the
-    records before it kept in ``error.trace``)."""
+    records before it kept in ``error.trace``, or ``None`` if no header was read)."""
     path = Path(path)
     header: TraceHeader | None = None
     records: list[BaseModel] = []
-    with path.open(encoding="utf-8") as lines:
-        for number, line in enumerate(lines, start=1):
+    end: TraceEnd | None = None
+
+    def bad(number: int, why: str) -> TraceError:
+        partial = Trace(header, records, end) if header is not None else None
+        return TraceError(str(path), number, why, partial)
+
+    with path.open("rb") as lines:
+        for number, raw in enumerate(lines, start=1):
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError:
+                raise bad(number, "not a text trace (not UTF-8 text)") from None
+            if _BINARY.search(line):
+                raise bad(number, "not a text trace (control characters)")
             if not line.strip():
                 continue
             try:
                 json.loads(line)  # a clearer message for a cut line than pydantic's
                 record = _RECORD.validate_json(line)
             except (ValidationError, ValueError) as error:
-                partial = Trace(header, records) if header is not None else None
-                raise TraceError(str(path), number, _why(error), partial) from None
+                raise bad(number, _why(error)) from None
             if isinstance(record, TraceHeader):
                 if header is not None:
-                    raise TraceError(str(path), number, "a second header", Trace(header, records))
+                    raise bad(number, "a second header")
                 if record.version > TRACE_VERSION:
-                    raise TraceError(
-                        str(path),
-                        number,
-                        f"trace version {record.version} is newer than {TRACE_VERSION}",
-                        None,
-                    )
+                    newer = f"trace version {record.version} is newer than {TRACE_VERSION}"
+                    raise bad(number, newer)
                 header = record
             elif header is None:
-                raise TraceError(str(path), number, "the first record is not a header", None)
+                raise bad(number, "the first record is not a header")
+            elif end is not None:
+                raise bad(number, "a record after the end record")
+            elif isinstance(record, TraceEnd):
+                end = record
             else:
                 records.append(record)
     if header is None:
         raise TraceError(str(path), 1, "empty trace: no header", None)
-    return Trace(header, records)
+    return Trace(header, records, end)
 
 
 class TracingRobot:
-    """Wraps any :class:`~commanding_sensors.robot.Robot` and keeps every reading it
+    """Wraps any :class:`~commanding_sensors.robot.Robot` and keeps the readings it
     returns (``readings``), so a run on any robot, simulated or serial, can be traced
-    and replayed.  Everything else passes straight through."""
+    and replayed.  Every state, sonar and infrared reading is kept; the bumpers are a
+    state read many times a second (the sensing task's bumper watch), so a bumper
+    reading is kept only when it differs from the one before (the first always):
+    :class:`~commanding_sensors.replay.ReplayRobot` answers with the latest.
+    Everything else passes straight through."""
 
     def __init__(self, robot: Robot) -> None:
         self.robot = robot
         self.readings: list[RobotState | SonarScan | InfraredScan | BumperState] = []
+        self._bumpers: tuple[bool, ...] | None = None
 
     async def execute(self, command: Command) -> None:
         await self.robot.execute(command)
@@ -205,5 +261,7 @@ class TracingRobot:
 
     async def read_bumpers(self) -> BumperState:
         bumpers = await self.robot.read_bumpers()
-        self.readings.append(bumpers)
+        if bumpers.pressed != self._bumpers:
+            self._bumpers = bumpers.pressed
+            self.readings.append(bumpers)
         return bumpers
