@@ -40,7 +40,7 @@ from .sensing import Reactor, SensorHub
 from .server import Server, ServerRecord, Subscription
 from .sim import SimConfig, SimulatedRobot, World, WorldError
 from .sim.sensors import SonarConfig
-from .trace import ClientEntry, Trace, TraceHeader, TracingRobot, write_trace
+from .trace import ClientEntry, Trace, TraceEnd, TraceHeader, TracingRobot, write_trace
 
 __all__ = ["Experiment", "RunResult", "main", "run", "run_sync"]
 
@@ -199,8 +199,13 @@ async def run(
     quiet: bool = True,
     progress: bool = False,
     live: bool = False,
+    partial: list[RunResult] | None = None,
 ) -> RunResult:
-    """Run ``experiment`` once (inside a running loop of the right time mode)."""
+    """Run ``experiment`` once (inside a running loop of the right time mode).
+
+    If the run is cancelled (Ctrl-C), what it collected so far is appended to
+    ``partial`` as a result whose trace ends with reason ``interrupted``, and the
+    cancellation goes on."""
     world = World.from_toml(experiment.world)
     duration = experiment.duration if duration is None else duration
     kind, port, baud = parse_robot(robot)
@@ -230,6 +235,8 @@ async def run(
         server_log.addHandler(echo)
         server_log.setLevel(logging.INFO)
         server_log.propagate = False  # printed once, here, not again by the root's handler
+    roster: list[ClientEntry] = []
+    reason = "duration"
     try:
         async with contextlib.AsyncExitStack() as stack:
             if kind == "sim":
@@ -242,7 +249,6 @@ async def run(
             server = await stack.enter_async_context(Server(tracing, seed=seed))
             tasks.create_task(_collect(server.subscribe(), records), name="trace-collector")
             hub = await stack.enter_async_context(SensorHub(server))
-            roster = []
             reactors = experiment.clients(world)
             for reactor in reactors:
                 client = hub.attach(reactor).client
@@ -272,11 +278,73 @@ async def run(
                         sim.true_pose if kind == "sim" else to_world(world.start, _odometry(server))
                     )
                     if finished(pose, reactors):
+                        reason = "finished"
                         break
+    except asyncio.CancelledError:
+        if partial is not None:
+            partial.append(
+                _result(
+                    experiment,
+                    seed,
+                    robot,
+                    world,
+                    start,
+                    roster,
+                    sim,
+                    tracing,
+                    records,
+                    "interrupted",
+                    started,
+                    started_wall,
+                    duration,
+                    realtime,
+                    sonar_noise,
+                )
+            )
+        raise
     finally:
         if echo is not None:
             server_log.removeHandler(echo)
             server_log.propagate = True
+    return _result(
+        experiment,
+        seed,
+        robot,
+        world,
+        start,
+        roster,
+        sim,
+        tracing,
+        records,
+        reason,
+        started,
+        started_wall,
+        duration,
+        realtime,
+        sonar_noise,
+    )
+
+
+def _result(
+    experiment: Experiment,
+    seed: int,
+    robot: str,
+    world: World,
+    start: Pose,
+    roster: list[ClientEntry],
+    sim: SimulatedRobot,
+    tracing: TracingRobot,
+    records: list[ServerRecord],
+    reason: str,
+    started: float,
+    started_wall: float,
+    duration: float,
+    realtime: bool,
+    sonar_noise: bool,
+) -> RunResult:
+    """The run's result, its trace in memory, ending with ``reason``."""
+    loop = asyncio.get_running_loop()
+    kind = "sim" if robot == "sim" else "serial"
     sim_seconds = loop.time() - started
     header = TraceHeader(
         experiment=experiment.name,
@@ -302,7 +370,7 @@ async def run(
         experiment=experiment,
         seed=seed,
         world=world,
-        trace=Trace(header, everything),
+        trace=Trace(header, everything, end=TraceEnd(time=loop.time(), reason=reason)),
         sim_seconds=sim_seconds,
         wall_seconds=time.perf_counter() - started_wall,
     )
@@ -352,9 +420,13 @@ def summary(result: RunResult) -> str:
             f"  {name}: {counts['accepted']} accepted, {counts['rejected']} rejected"
             + "".join(f", {counts[o]} {o}" for o in ("expired", "refused", "failed") if counts[o])
         )
-    lines.append(
-        "result: success" if result.success else "result: FAILED: " + "; ".join(result.failures)
-    )
+    interrupted = result.trace.end is not None and result.trace.end.reason == "interrupted"
+    if interrupted:
+        lines.append(f"result: interrupted after {result.sim_seconds:.1f} s (not judged)")
+    elif result.success:
+        lines.append("result: success")
+    else:
+        lines.append("result: FAILED: " + "; ".join(result.failures))
     return "\n".join(lines)
 
 
@@ -413,9 +485,11 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
             f"the emulator must serve this experiment's world ({experiment.world.name})",
             file=sys.stderr,
         )
+    partial: list[RunResult] = []
     try:
         result = run_sync(
             experiment,
+            partial=partial,
             seed=args.seed,
             duration=args.duration,
             robot=args.robot,
@@ -428,8 +502,14 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
     except (RobotError, WorldError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        if not partial:
+            raise
+        result = partial[0]
+        print("interrupted: writing what was collected", file=sys.stderr)
     trace_path = args.trace or args.out / f"{experiment.name}-seed{args.seed}.jsonl"
-    result.trace_path = write_trace(trace_path, result.trace.header, result.trace.records)
+    trace = result.trace
+    result.trace_path = write_trace(trace_path, trace.header, trace.records, end=trace.end)
     plot_path = args.plot or trace_path.with_suffix(".png")
     print(summary(result))
     print(f"trace: {result.trace_path}")
@@ -438,4 +518,6 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
         print(f"figure: {result.plot_path}")
     except FiguresUnavailable as error:
         print(f"figure: not drawn ({error})")
+    if result.trace.end is not None and result.trace.end.reason == "interrupted":
+        return 130
     return 0 if result.success else 1

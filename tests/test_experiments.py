@@ -3,12 +3,14 @@ simulator in virtual time, over several seeds with sonar noise on."""
 
 from __future__ import annotations
 
+import asyncio
 import re
 from pathlib import Path
 
 import pytest
 
-from commanding_sensors.runner import run_sync
+from commanding_sensors import clock
+from commanding_sensors.runner import RunResult, run, run_sync
 from commanding_sensors.trace import read_trace
 from examples import experiment1, experiment2, experiment3
 from examples.__main__ import main as list_examples
@@ -82,7 +84,9 @@ def test_the_runner_prints_roster_verdicts_and_summary(
     assert re.search(r"Collision Avoidance: \d+ accepted, \d+ rejected", out)
     trace_path = tmp_path / "experiment1-seed2.jsonl"
     assert f"trace: {trace_path}" in out
-    assert read_trace(trace_path).header.seed == 2
+    trace = read_trace(trace_path)
+    assert trace.header.seed == 2
+    assert trace.complete and trace.end is not None and trace.end.reason == "finished"
     if "figure: not drawn" not in out:
         assert (tmp_path / "experiment1-seed2.png").stat().st_size > 20_000
 
@@ -98,3 +102,20 @@ def test_python_m_examples_lists_every_runner(capsys: pytest.CaptureFixture[str]
     out = capsys.readouterr().out
     for name in ("experiment1", "experiment2", "experiment3", "campaign", "supervisor"):
         assert re.search(rf"^  {name} +\S", out, re.MULTILINE), name
+
+
+def test_an_interrupted_run_keeps_what_it_collected() -> None:
+    partial: list[RunResult] = []
+
+    async def interrupted() -> None:
+        task = asyncio.create_task(run(experiment1.EXPERIMENT, seed=1, partial=partial))
+        await asyncio.sleep(20.0)  # robot seconds, in virtual time
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+
+    clock.run(interrupted())
+    (result,) = partial
+    assert result.trace.end is not None and result.trace.end.reason == "interrupted"
+    assert 19.0 < result.sim_seconds < 21.0
+    assert len(result.trace.verdicts) > 50 and result.trace.of_kind("pose")
