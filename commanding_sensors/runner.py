@@ -237,6 +237,13 @@ async def run(
         server_log.propagate = False  # printed once, here, not again by the root's handler
     roster: list[ClientEntry] = []
     reason = "duration"
+
+    def finish(reason: str) -> RunResult:
+        return _result(
+            experiment, seed, robot, world, start, roster, sim, tracing, records, reason,
+            started, started_wall, duration, realtime, sonar_noise,
+        )  # fmt: skip
+
     try:
         async with contextlib.AsyncExitStack() as stack:
             if kind == "sim":
@@ -282,47 +289,13 @@ async def run(
                         break
     except asyncio.CancelledError:
         if partial is not None:
-            partial.append(
-                _result(
-                    experiment,
-                    seed,
-                    robot,
-                    world,
-                    start,
-                    roster,
-                    sim,
-                    tracing,
-                    records,
-                    "interrupted",
-                    started,
-                    started_wall,
-                    duration,
-                    realtime,
-                    sonar_noise,
-                )
-            )
+            partial.append(finish("interrupted"))
         raise
     finally:
         if echo is not None:
             server_log.removeHandler(echo)
             server_log.propagate = True
-    return _result(
-        experiment,
-        seed,
-        robot,
-        world,
-        start,
-        roster,
-        sim,
-        tracing,
-        records,
-        reason,
-        started,
-        started_wall,
-        duration,
-        realtime,
-        sonar_noise,
-    )
+    return finish(reason)
 
 
 def _result(
