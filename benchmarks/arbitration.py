@@ -169,13 +169,17 @@ async def main() -> dict[str, object]:
         "clients": 10,
         "growth_mb": memory["memory_growth_mb"],
     }
-    ten = report["clients_10"]
-    assert isinstance(ten, dict)
+    ten, one = report["clients_10"], report["clients_1"]
+    assert isinstance(ten, dict) and isinstance(one, dict)
     report["targets"] = {
         "p99_ratio_to_queue": ten["latency_us"]["p99"] / baseline["p99"],
         "p99_ratio_ok": ten["latency_us"]["p99"] <= 5 * baseline["p99"],
         "p99_under_100us": ten["latency_us"]["p99"] < 100,
-        "decisions_ok": ten["decisions_per_s"] >= 20_000,
+        # The server's decision capacity: one client, one command per decision.  With
+        # 10 clients flooding, each decision settles ~10 commands at once (see
+        # clients_10.commands_per_s), so fewer, larger decisions are made.
+        "decisions_capacity_ok": one["decisions_per_s"] >= 20_000,
+        "decisions_10_clients_ok": ten["decisions_per_s"] >= 20_000,
         "memory_ok": memory["memory_growth_mb"] < 5,
     }
     return report
