@@ -28,6 +28,7 @@ halves: STOP (a deadlock that needs outside help).
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -209,6 +210,13 @@ class AvoidanceConfig(BaseModel):
     """m/s when backing away from a bumper contact"""
     either_margin: Annotated[float, Field(ge=0)] = 0.1
     """m: sides closer than this in range count as equal for TURN-L/R"""
+    centre_margin: Annotated[float, Field(gt=0)] = 0.12
+    """m: in a narrow passage (both sides close, the way ahead clear) a side this
+    much nearer than the other is turned away from, by ``centre_angle``"""
+    centre_angle: Annotated[float, Field(gt=0, le=45)] = 5.0
+    """degrees of a centring turn"""
+    centre_period: Annotated[float, Field(gt=0)] = 1.5
+    """s between two centring turns"""
     reset_first: bool = True
 
 
@@ -242,6 +250,7 @@ class CollisionAvoidance:
         self._shift: tuple[str, str, float] | None = None
         self._rotated_at = -1.0
         self._contact: str | None = None  # the turn away from the last bumper contact
+        self._centred_at = -math.inf
 
     def prefer(self, distances: Distances) -> Turn:
         """The TURN-L/R rule (see the module's docstring)."""
@@ -291,6 +300,10 @@ class CollisionAvoidance:
                 part = self.config.return_fraction if trigger == "f" and other == "f" else 1.0
                 return self._turn(back, self.config.shift_angle * part)
             self._shift = None  # an obstacle ahead: the table takes over
+        if forward and left == right == "c" and not blocked and self._shift is None:
+            centring = self._centre(distances, frame.time)
+            if centring is not None:
+                return centring
         prefer = self.prefer(distances) if left == right else None
         name = self.table.decide(left, right, frwd, bkwd, motion.value, prefer)
         if name is None:
@@ -300,6 +313,18 @@ class CollisionAvoidance:
             self._shift = ("left" if left == "c" else "right", _OPPOSITE[name], frame.time)
             return self._turn(name, self.config.shift_angle)
         return self._command(name)
+
+    def _centre(self, distances: Distances, now: float) -> Command | None:
+        """In a narrow passage Table 1 has nothing to say (both sides close): keep
+        to the middle by a small turn away from the nearer side, now and then."""
+        cfg = self.config
+        left, right = distances.left.range, distances.right.range
+        if not (math.isfinite(left) and math.isfinite(right)):
+            return None
+        if abs(left - right) < cfg.centre_margin or now - self._centred_at < cfg.centre_period:
+            return None
+        self._centred_at = now
+        return self._turn("TURN-LEFT" if left > right else "TURN-RIGHT", cfg.centre_angle)
 
     def _turn(self, name: str, angle: float) -> Command:
         if name == "TURN-LEFT":
