@@ -148,3 +148,28 @@ def test_supervisor_refuses_an_unknown_client() -> None:
             assert [c.name for c in server.clients] == []
 
     clock.run(body())
+
+
+def test_collision_avoidance_keeps_to_the_middle_of_a_narrow_passage() -> None:
+    """Table 1 has no command when both sides are close; collision avoidance still
+    brings a robot that started 0.15 m off-centre in a 1.4 m passage back to the
+    middle (turning away from the nearer wall), with no collision.  (Much further
+    off, its oblique front and rear sonars read close too: all four close is
+    Table 1's STOP, the deadlock that needs outside help.)"""
+    world = World.from_dict(
+        {
+            "start": {"x": 1.0, "y": 0.85},
+            "walls": [{"points": [[0, 0], [40, 0]]}, {"points": [[0, 1.4], [40, 1.4]]}],
+        }
+    )
+    clients: list[Reactor] = [
+        CollisionAvoidance(sensors=ReactionConfig.for_corridor(2.4)),
+        Navigator(),
+    ]
+    ys: list[float] = []
+    robot, _, _ = clock.run(
+        drive(world, 3, clients, lambda r: r.true_pose.x > 20, 90, lambda p: ys.append(p.y))
+    )
+    assert collisions(robot) == 0 and robot.true_pose.x > 20
+    assert abs(ys[0] - 0.85) < 0.01
+    assert max(abs(y - 0.7) for y in ys[-20:]) < 0.12  # the last 5 s: near the middle
