@@ -437,27 +437,39 @@ class Server:
         for pending in self._take_pending():
             self._answer_alone(pending, Outcome.REFUSED, "the server is stopping")
         self._wakeup.set()
-        if self._arbiter is not None and not self._arbiter.done():
-            try:
-                async with asyncio.timeout(self.config.shutdown_timeout):
-                    await asyncio.shield(self._arbiter)
-            except TimeoutError:
-                logger.warning("in-flight execute did not finish in time; cancelling it")
-            except Exception:
-                pass  # the task group re-raises it below
-        for task in [self._arbiter, self._watchdog, *self._client_tasks]:
-            if task is not None:
-                task.cancel()
+        cancelled = False  # cancelled while letting an execute finish: do the rest, then say so
         try:
-            # The body's own exception is not the task group's: passing it in would
-            # come back wrapped in an ExceptionGroup.  Our tasks are cancelled, so
-            # the group only waits for them and re-raises what they raised.
-            await self._tasks.__aexit__(None, None, None)
+            if self._arbiter is not None and not self._arbiter.done():
+                try:
+                    async with asyncio.timeout(self.config.shutdown_timeout):
+                        await asyncio.shield(self._arbiter)
+                except TimeoutError:
+                    logger.warning("in-flight execute did not finish in time; cancelling it")
+                except asyncio.CancelledError:
+                    cancelled = True
+                except Exception:
+                    pass  # the task group re-raises it below
         finally:
-            await self._robot_stop("server stopping")
-            self._notice("stop")
-            for subscription in list(self._subscriptions):
-                subscription.close()
+            for task in [self._arbiter, self._watchdog, *self._client_tasks]:
+                if task is not None:
+                    task.cancel()
+            try:
+                # The body's own exception is not the task group's: passing it in
+                # would come back wrapped in an ExceptionGroup.  Our tasks are
+                # cancelled, so the group only waits for them and re-raises what
+                # they raised.
+                await self._tasks.__aexit__(None, None, None)
+            finally:
+                # Whatever happened, the robot is stopped.  Shielded: a second
+                # cancellation must not cut the stop short.  If the body raised,
+                # its exception goes on, and a failing stop is only logged.
+                stop = self._robot_stop("server stopping", raising=exc is None)
+                await asyncio.shield(stop)
+                self._notice("stop")
+                for subscription in list(self._subscriptions):
+                    subscription.close()
+        if cancelled:
+            raise asyncio.CancelledError
 
     def _watch_tasks(self) -> asyncio.TaskGroup:
         if self._tasks is None or not self._running:

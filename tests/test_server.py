@@ -524,3 +524,32 @@ async def test_failures_are_logged_once_per_run_of_failures(
     errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
     assert len(errors) == 1 and "failed to execute" in errors[0].getMessage()
     assert "after 5 failed commands" in caplog.text
+
+
+async def test_cancelled_while_leaving_it_still_stops_the_robot_and_ends_its_tasks() -> None:
+    robot = RecordingRobot(delay=0.5)
+
+    async def body() -> None:
+        async with Server(robot) as server:
+            server.connect("a").submit_nowait(Command.go_forward(0.2))
+            await asyncio.sleep(0.05)  # leave while the GO-FRWD is executing
+
+    task = asyncio.create_task(body())
+    await asyncio.sleep(0.1)  # ... and cancel while the server waits for it
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    assert robot.motion is Motion.STOPPED and robot.stops >= 1
+    others = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+    assert not [t.get_name() for t in others if t.get_name().startswith("server-")]
+
+
+async def test_the_bodys_error_survives_a_failing_stop_on_the_way_out(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    robot = RecordingRobot()
+    robot.stop_fails = True
+    with pytest.raises(ZeroDivisionError):
+        async with Server(robot):
+            1 / 0  # noqa: B018
+    assert "robot.stop() failed" in caplog.text
