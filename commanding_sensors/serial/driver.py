@@ -465,8 +465,10 @@ class SerialRobot:
                 await self.stop()
         if self._keeper is not None:
             self._keeper.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._keeper
+            # gather, not suppress: a cancellation of *this* task must go on.
+            for outcome in await asyncio.gather(self._keeper, return_exceptions=True):
+                if isinstance(outcome, Exception):
+                    log.error("a link task had failed: %r", outcome)
             self._keeper = None
         port, self._port = self._port, None
         if port is not None:

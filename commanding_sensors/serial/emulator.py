@@ -323,8 +323,10 @@ async def serve(
             yield Served(path, emulator)
         finally:
             runner.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await runner
+            # gather, not suppress: a cancellation of *this* task must go on.
+            for outcome in await asyncio.gather(runner, return_exceptions=True):
+                if isinstance(outcome, Exception):
+                    log.error("a link task had failed: %r", outcome)
     finally:
         if link is not None:
             link.close()
