@@ -188,7 +188,8 @@ class Emulator:
 
     async def run(self, write: Callable[[bytes], None]) -> None:
         """Carry out requests in order, replying through ``write``, until cancelled;
-        the robot is stopped when it ends."""
+        the robot is stopped when it ends.  A sonar read runs beside the others (its
+        reply comes when the ring has fired), so commands are not held up by it."""
         self._write = write
         self._heard = asyncio.get_running_loop().time()
         try:
@@ -197,7 +198,13 @@ class Emulator:
                     group.create_task(self._watch(self.watchdog))
                 while True:
                     seq, message, new_session = await self._queue.get()
-                    await self._handle(seq, message, new_session)
+                    if isinstance(message, Read) and message.what is Reading.SONARS:
+                        # The ring fires for a few hundred milliseconds: meanwhile the
+                        # controller goes on taking commands and the other reads, as a
+                        # real one does (the robot itself fires one ring at a time).
+                        group.create_task(self._handle(seq, message, new_session))
+                    else:
+                        await self._handle(seq, message, new_session)
         finally:
             self._write = None
             for task in list(self._stops):
