@@ -132,6 +132,9 @@ class HubConfig(BaseModel):
     """s with no bumper pressed before the recovery lock is released"""
     recovery_priority: Annotated[int, Field(ge=1, le=10)] = 1
     """the lock engaged during recovery: commands of lower priority are refused"""
+    read_timeout: Annotated[float, Field(gt=0)] = 3.0
+    """s: a sensor read that takes longer fails (the frame says so), so a robot
+    that stops answering cannot stall sensing unnoticed"""
 
 
 class Readings:
@@ -230,6 +233,7 @@ class SensorHub:
         self._triggered_at = 0.0
         self._clear_since: float | None = None
         self.contacts = 0
+        self._failing: set[str] = set()  # readings failing now (logged once)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -343,10 +347,10 @@ class SensorHub:
         """One cycle: read every sensor, keep the state, act on the bumpers, publish."""
         robot, server, loop = self.robot, self.server, self._loop
         errors: dict[str, str] = {}
-        sonar = await _read("sonar", robot.read_sonars, errors)
-        state = await _read("state", robot.read_state, errors)
-        infrared = await _read("infrared", robot.read_infrared, errors)
-        bumpers = await _read("bumpers", robot.read_bumpers, errors)
+        sonar = await self._read("sonar", robot.read_sonars, errors)
+        state = await self._read("state", robot.read_state, errors)
+        infrared = await self._read("infrared", robot.read_infrared, errors)
+        bumpers = await self._read("bumpers", robot.read_bumpers, errors)
         if state is not None:
             server.note_state(state)
         if bumpers is not None:
@@ -354,11 +358,34 @@ class SensorHub:
         self._seq += 1
         self._publish(Frame(self._seq, loop.time(), sonar, infrared, bumpers, state, errors))
 
+    async def _read(
+        self, name: str, read: Callable[[], Awaitable[T]], errors: dict[str, str]
+    ) -> T | None:
+        """One sensor read; a failure (a RobotError, a dead link, no answer within
+        ``read_timeout``) is noted in ``errors`` (logged once per run of failures)
+        and the reading is ``None``."""
+        try:
+            async with asyncio.timeout(self.config.read_timeout):
+                reading = await read()
+        except Exception as error:  # TimeoutError included
+            why = (
+                f"no answer in {self.config.read_timeout:g} s"
+                if isinstance(error, TimeoutError)
+                else repr(error)
+            )
+            errors[name] = why
+            if name not in self._failing:
+                self._failing.add(name)
+                logger.warning("reading the %s failed: %s", name, why)
+            return None
+        self._failing.discard(name)
+        return reading
+
     async def _watch(self) -> None:
         assert self.config.bumper_period is not None
         while True:
             await asyncio.sleep(self.config.bumper_period)
-            bumpers = await _read("bumpers", self.robot.read_bumpers, {})
+            bumpers = await self._read("bumpers", self.robot.read_bumpers, {})
             if bumpers is not None:
                 try:
                     await self._bumpers(bumpers, None)
@@ -401,11 +428,3 @@ class SensorHub:
             self._recovery.release()
             self._recovery = None
             self._known = frozenset()
-
-
-async def _read(name: str, read: Callable[[], Awaitable[T]], errors: dict[str, str]) -> T | None:
-    try:
-        return await read()
-    except Exception as error:  # a RobotError, a link that died: the frame says so
-        errors[name] = repr(error)
-        return None

@@ -321,3 +321,25 @@ def test_bumper_contact_triggers_the_exit_and_recovery_backs_away() -> None:
     assert exits >= 1 and contacts >= 1
     assert not pressed and not emergency  # backed off the wall, exit released
     assert pose.x < 2.0 - 0.35 - 0.02
+
+
+def test_a_sensor_that_stops_answering_cannot_stall_sensing(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    class Deaf(RecordingRobot):
+        async def read_sonars(self) -> SonarScan:
+            await asyncio.sleep(3600)  # the sonar board hangs
+            raise AssertionError("unreachable")
+
+    async def body() -> list[Frame]:
+        frames: list[Frame] = []
+        async with Server(Deaf()) as server, SensorHub(server) as hub:
+            hub.on_frame(frames.append)
+            await asyncio.sleep(10.0)
+        return frames
+
+    frames = clock.run(body())
+    assert len(frames) >= 3  # one every read_timeout (3 s), not none
+    assert all(f.sonar is None and "no answer" in f.errors["sonar"] for f in frames)
+    assert all(f.state is not None for f in frames)  # the other readings still come
+    assert caplog.text.count("reading the sonar failed") == 1
