@@ -209,8 +209,10 @@ class Emulator:
             self._write = None
             for task in list(self._stops):
                 task.cancel()
-            with contextlib.suppress(Exception):
+            try:
                 await asyncio.shield(self.robot.stop())
+            except Exception:
+                log.exception("emulator: the robot did not stop at the end")
 
     async def _handle(self, seq: int, message: Message, new_session: bool) -> None:
         try:
