@@ -135,12 +135,12 @@ async def flood(clients: int, seconds: float, commands: int | None = None) -> di
                 robot.reached.clear()
 
         started = time.perf_counter()
-        first_decision = server._next_decision_id
+        first_decision = server.decision_count
         async with asyncio.TaskGroup() as tg:
             for index in range(clients):
                 tg.create_task(client_loop(index))
         elapsed = time.perf_counter() - started
-        decisions = server._next_decision_id - first_decision
+        decisions = server.decision_count - first_decision
     result = {"decisions_per_s": decisions / elapsed, "commands_per_s": submitted / elapsed}
     if commands is not None:
         gc.collect()

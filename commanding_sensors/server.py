@@ -471,7 +471,7 @@ class Server:
         if cancelled:
             raise asyncio.CancelledError
 
-    def _watch_tasks(self) -> asyncio.TaskGroup:
+    def _task_group(self) -> asyncio.TaskGroup:
         if self._tasks is None or not self._running:
             raise ServerStopped("the server is not running")
         return self._tasks
@@ -500,7 +500,7 @@ class Server:
         its pending commands refused; the server and the other clients go on.  When
         the behaviour returns, the client is disconnected.
         """
-        tasks = self._watch_tasks()
+        tasks = self._task_group()
         client = self.connect(name, priority)
         task = tasks.create_task(self._run_behaviour(client, behaviour), name=f"client-{name}")
         self._client_tasks.add(task)
@@ -949,6 +949,11 @@ class Server:
     @property
     def running(self) -> bool:
         return self._running
+
+    @property
+    def decision_count(self) -> int:
+        """How many decisions the server has made."""
+        return self._next_decision_id - 1
 
     @property
     def pending_count(self) -> int:
