@@ -18,7 +18,14 @@ from collections import deque
 from typing import Any, TypeVar
 
 from .commands import Command
-from .robot import BumperState, InfraredScan, RobotError, RobotState, SonarScan
+from .robot import (
+    BumperState,
+    InfraredScan,
+    RobotError,
+    RobotLimits,
+    RobotState,
+    SonarScan,
+)
 from .trace import Trace
 
 __all__ = ["ReplayRobot"]
@@ -35,6 +42,7 @@ class ReplayRobot:
 
     def __init__(self, trace: Trace) -> None:
         self.trace = trace
+        self.limits = RobotLimits()
         self._queues: dict[str, deque[Any]] = {
             kind: deque(trace.of_kind(kind)) for kind in ("state", "sonar", "infrared")
         }

@@ -16,9 +16,9 @@ import math
 from enum import StrEnum
 from typing import Literal, NamedTuple, Protocol, runtime_checkable
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
-from .commands import Command
+from .commands import Command, CommandName
 
 SONAR_COUNT = 24
 SONAR_SPACING_DEG = 15.0
@@ -107,6 +107,53 @@ class BumperState(BaseModel):
         return any(self.pressed)
 
 
+class CommandOutOfLimits(ValueError):
+    """A command asks for what this robot cannot do (too fast, a turn too small or
+    too large for it).  Raised by :meth:`RobotLimits.check`, so the server refuses it
+    at ``submit``; the message names the field, the value and the limit."""
+
+
+class RobotLimits(BaseModel):
+    """What a robot can do: checked against every command at ``submit``.
+
+    Speeds are the largest the robot takes (m/s for ``speed`` and ``|linear|``,
+    rad/s for ``|angular|``).  A turn's ``angle`` (degrees) must lie within
+    ``min_turn`` and ``max_turn``; ``min_turn`` is the smallest turn the robot (or
+    its wire encoding) can tell from no turn at all.  The defaults are the
+    LABMATE's, as the simulator models it.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
+
+    max_speed: float = Field(1.0, gt=0.0)
+    max_angular: float = Field(1.5, gt=0.0)
+    min_turn: float = Field(0.01, gt=0.0)
+    max_turn: float = Field(360.0, gt=0.0)
+
+    def check(self, command: Command) -> None:
+        """Raise :class:`CommandOutOfLimits` if this robot cannot carry ``command`` out."""
+        name = command.name
+        if command.speed is not None and command.speed > self.max_speed:
+            _out_of_limits(name, "speed", command.speed, f"at most {self.max_speed:g} m/s")
+        if command.linear is not None and abs(command.linear) > self.max_speed:
+            _out_of_limits(name, "linear", command.linear, f"within ±{self.max_speed:g} m/s")
+        if command.angular is not None and abs(command.angular) > self.max_angular:
+            _out_of_limits(
+                name, "angular", command.angular, f"within ±{self.max_angular:g} rad/s"
+            )
+        if command.angle is not None and not self.min_turn <= command.angle <= self.max_turn:
+            _out_of_limits(
+                name,
+                "angle",
+                command.angle,
+                f"from {self.min_turn:g} to {self.max_turn:g} degrees",
+            )
+
+
+def _out_of_limits(name: CommandName, field: str, value: float, limit: str) -> None:
+    raise CommandOutOfLimits(f"{name} {field} = {value!r}: this robot takes {limit}")
+
+
 class RobotError(Exception):
     """The low-level controller could not do what it was asked (link down, refused)."""
 
@@ -119,7 +166,12 @@ class Robot(Protocol):
     (a turn may still be in progress; :attr:`RobotState.motion` says so).
     ``stop`` must work at any moment, also while an ``execute`` is in flight: it is
     what emergency exits call directly.  Any method may raise :class:`RobotError`.
+    ``limits`` says what the robot can do; the server refuses at ``submit`` any
+    command beyond them.
     """
+
+    @property
+    def limits(self) -> RobotLimits: ...
 
     async def execute(self, command: Command) -> None: ...
 

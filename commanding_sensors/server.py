@@ -557,6 +557,7 @@ class Server:
     ) -> asyncio.Future[Verdict]:
         if not isinstance(command, Command):
             raise TypeError(f"command: expected a Command, got {command!r}")
+        self.robot.limits.check(command)  # raises CommandOutOfLimits, naming the field
         if priority is None:
             priority = client.priority
         elif type(priority) is not int or not 1 <= priority <= 10:

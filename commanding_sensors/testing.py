@@ -22,6 +22,7 @@ from .robot import (
     Motion,
     Pose,
     RobotError,
+    RobotLimits,
     RobotState,
     SonarScan,
 )
@@ -45,6 +46,7 @@ class RecordingRobot:
     lists executed commands in order (unless ``keep`` is false); ``stops`` counts
     stops and ``stops_while_executing`` those that came during an ``execute``.
     Setting ``stop_fails`` makes ``stop`` raise :class:`RobotError` (a dead link).
+    ``limits`` are the robot's :class:`~commanding_sensors.robot.RobotLimits`.
     """
 
     def __init__(
@@ -55,7 +57,9 @@ class RecordingRobot:
         fail_on: Callable[[Command], bool] | None = None,
         on_execute: Callable[[Command], None] | None = None,
         keep: bool = True,
+        limits: RobotLimits | None = None,
     ) -> None:
+        self.limits = limits if limits is not None else RobotLimits()
         self.delay = delay
         self.turns = turns
         self.fail_on = fail_on

@@ -24,7 +24,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from .commands import Command, Verdict
-from .robot import BumperState, InfraredScan, Robot, RobotState, SonarScan
+from .robot import BumperState, InfraredScan, Robot, RobotLimits, RobotState, SonarScan
 from .server import Decision, Notice
 from .sim.telemetry import CollisionRecord, CommandRecord, PlacedRecord, PoseRecord
 from .sim.world import WorldFile
@@ -237,6 +237,10 @@ class TracingRobot:
         self.robot = robot
         self.readings: list[RobotState | SonarScan | InfraredScan | BumperState] = []
         self._bumpers: tuple[bool, ...] | None = None
+
+    @property
+    def limits(self) -> RobotLimits:
+        return self.robot.limits
 
     async def execute(self, command: Command) -> None:
         await self.robot.execute(command)

@@ -36,7 +36,16 @@ from types import TracebackType
 from typing import Any, Self, TypeVar
 
 from ..commands import Command
-from ..robot import BumperState, InfraredScan, Motion, Pose, RobotError, RobotState, SonarScan
+from ..robot import (
+    BumperState,
+    InfraredScan,
+    Motion,
+    Pose,
+    RobotError,
+    RobotLimits,
+    RobotState,
+    SonarScan,
+)
 from .codec import Codec, Malformed
 from .framing import MAX_PAYLOAD, OVERHEAD, SEQ_MODULO
 from .link import Link, open_link
@@ -140,9 +149,13 @@ class SerialRobot:
         connect_timeout: float = 5.0,
         on_link: Callable[[LinkState], None] | None = None,
         messages: MessageSet = LABMATE,
+        limits: RobotLimits | None = None,
         **serial_options: Any,
     ) -> None:
         self.url = url
+        self.limits = limits if limits is not None else RobotLimits()
+        """What the robot at the other end can do (the server checks commands
+        against these at ``submit``); the LABMATE's by default."""
         self.baudrate = baudrate
         self.timeout = timeout
         self.retries = retries

@@ -57,6 +57,7 @@ from ..robot import (
     Motion,
     Pose,
     RobotError,
+    RobotLimits,
     RobotState,
     SonarScan,
 )
@@ -115,6 +116,7 @@ class SimulatedRobot:
                 f"{drive.max_linear * self.config.dt:g} m)"
             )
         world.check_pose(world.start, drive.length, drive.width, what="start")
+        self.limits = RobotLimits(max_speed=drive.max_linear, max_angular=drive.max_angular)
         self.sensors = Sensors(
             world.grid, drive, self.config.sonar, self.config.infrared, self.config.bumpers
         )
