@@ -399,11 +399,12 @@ class Serving:
 
 
 def _simulator(args: argparse.Namespace) -> Serving:
-    from ..sim import SimulatedRobot, World
+    from ..sim import SimulatedRobot, Telemetry, World
 
     path = Path(args.world) if args.world else experiment_world(args.experiment)
     world = World.from_toml(path)
-    robot = SimulatedRobot(world, seed=args.seed, realtime=True)
+    # A long-lived robot: keep only the newest records (bounded memory).
+    robot = SimulatedRobot(world, seed=args.seed, realtime=True, telemetry=Telemetry(limit=1000))
     on_session = None if args.keep_pose else back_to_start(robot)
     x, y, heading = world.start
     sessions = (

@@ -96,6 +96,8 @@ class SimulatedRobot:
 
     ``seed`` seeds the one random generator behind all sensor noise: the same seed,
     world, config and client program give the same run, record for record.
+    ``telemetry`` is where it records (default: a :class:`Telemetry` that keeps
+    everything; pass ``Telemetry(limit=N)`` for a long-lived robot).
     """
 
     def __init__(
@@ -104,6 +106,7 @@ class SimulatedRobot:
         seed: int = 1,
         realtime: bool = False,
         config: SimConfig | None = None,
+        telemetry: Telemetry | None = None,
     ) -> None:
         self.world = world
         self.seed = seed
@@ -120,7 +123,7 @@ class SimulatedRobot:
         self.sensors = Sensors(
             world.grid, drive, self.config.sonar, self.config.infrared, self.config.bumpers
         )
-        self.telemetry = Telemetry()
+        self.telemetry = telemetry if telemetry is not None else Telemetry()
         self._rng = np.random.default_rng(seed)
         self._true = world.start
         self._odo = Pose(0.0, 0.0, 0.0)

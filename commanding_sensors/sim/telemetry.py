@@ -8,6 +8,7 @@ the very :mod:`~commanding_sensors.robot` models the clients received.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated, Literal
@@ -79,12 +80,26 @@ _RECORDS: TypeAdapter[Record] = TypeAdapter(Record)
 
 
 class Telemetry:
-    """The records of one simulated robot, in the order they happened."""
+    """The records of one simulated robot, in the order they happened.
 
-    def __init__(self) -> None:
-        self.records: list[Record] = []
+    ``limit`` bounds what it keeps (the newest ``limit`` records; ``dropped`` counts
+    the rest): a long-lived robot, such as the one behind the serial emulator, runs
+    in bounded memory.  ``None`` keeps everything, for a run that is drawn or traced
+    at its end.
+    """
+
+    def __init__(self, limit: int | None = None) -> None:
+        if limit is not None and limit < 0:
+            raise ValueError(f"limit: must be at least 0, got {limit!r}")
+        self.limit = limit
+        self.records: deque[Record] = deque(maxlen=limit)
+        self.dropped = 0
 
     def append(self, record: Record) -> None:
+        if self.limit is not None and len(self.records) == self.limit:
+            self.dropped += 1
+            if self.limit == 0:
+                return
         self.records.append(record)
 
     def of_kind(self, kind: str) -> list[Record]:
