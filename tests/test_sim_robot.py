@@ -181,7 +181,7 @@ def test_telemetry_round_trips_through_json_lines() -> None:
     clock.run(scripted(robot))
     kinds = {r.kind for r in robot.telemetry.records}
     assert {"pose", "command", "sonar", "infrared"} <= kinds
-    assert parse_jsonl(robot.telemetry.to_jsonl()) == robot.telemetry.records
+    assert parse_jsonl(robot.telemetry.to_jsonl()) == list(robot.telemetry.records)
 
 
 def test_fast_mode_on_a_plain_loop_says_to_use_the_clock_runner() -> None:
