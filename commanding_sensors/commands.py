@@ -6,7 +6,10 @@ that steer continuously.  It says *what* to do; who asks and at which priority i
 added by the server when a client submits it, and comes back in the :class:`Verdict`.
 
 Both are frozen pydantic models: a bad value fails where it enters, with a message
-that names the field and the value.
+that names the field and the value.  Types are strict: ``"0.3"`` or ``True`` is
+not a speed (a whole number is).  What a particular robot can do (its top speed,
+its smallest turn) is checked at ``submit`` against its
+:class:`~commanding_sensors.robot.RobotLimits`.
 """
 
 from __future__ import annotations
@@ -21,6 +24,9 @@ PRIORITY_LOWEST = 10
 
 Priority = Annotated[int, Field(ge=PRIORITY_HIGHEST, le=PRIORITY_LOWEST, strict=True)]
 """1 is the highest priority, 10 the lowest; 1 is by convention collision avoidance."""
+
+Number = Annotated[float, Field(strict=True)]
+"""A real number: a float or an int, never a bool or a string."""
 
 
 class CommandName(StrEnum):
@@ -71,11 +77,11 @@ class Command(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     name: CommandName
-    speed: Annotated[float, Field(ge=0.0)] | None = None
-    angle: Annotated[float, Field(gt=0.0, le=360.0)] | None = None
-    linear: float | None = None
-    angular: float | None = None
-    ttl: Annotated[float, Field(gt=0.0)] | None = None
+    speed: Annotated[Number, Field(ge=0.0)] | None = None
+    angle: Annotated[Number, Field(gt=0.0, le=360.0)] | None = None
+    linear: Number | None = None
+    angular: Number | None = None
+    ttl: Annotated[Number, Field(gt=0.0)] | None = None
 
     @model_validator(mode="after")
     def _parameters_match_name(self) -> Self:
@@ -138,7 +144,9 @@ class Outcome(StrEnum):
     REFUSED = "refused"
     """A lock refused it, its client disconnected, or the server is stopping."""
     FAILED = "failed"
-    """It won, but the robot raised while executing it."""
+    """It won, but the robot raised (or did not answer in time) while executing it."""
+    WITHDRAWN = "withdrawn"
+    """Its submitter gave up (cancelled the wait) before its decision: never executed."""
 
 
 class Submission(BaseModel):

@@ -138,9 +138,7 @@ class RobotLimits(BaseModel):
         if command.linear is not None and abs(command.linear) > self.max_speed:
             _out_of_limits(name, "linear", command.linear, f"within ±{self.max_speed:g} m/s")
         if command.angular is not None and abs(command.angular) > self.max_angular:
-            _out_of_limits(
-                name, "angular", command.angular, f"within ±{self.max_angular:g} rad/s"
-            )
+            _out_of_limits(name, "angular", command.angular, f"within ±{self.max_angular:g} rad/s")
         if command.angle is not None and not self.min_turn <= command.angle <= self.max_turn:
             _out_of_limits(
                 name,

@@ -38,16 +38,19 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import random
 from collections import deque
 from collections.abc import AsyncIterator, Awaitable, Callable
-from typing import Literal
+from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from .commands import Command, Outcome, Priority, Submission, Verdict
 from .decision import decide, refuses
-from .robot import Motion, Robot, RobotState
+from .robot import Motion, Robot, RobotError, RobotState
+
+T = TypeVar("T")
 
 logger = logging.getLogger("commanding_sensors.server")
 
@@ -87,7 +90,7 @@ class UnknownClient(KeyError):
 class ServerConfig(BaseModel):
     """The server's settings; every field has a sane default."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
 
     history_size: int = Field(1000, ge=1, description="decisions kept in server.history")
     settle_turns: int = Field(1, ge=0, description="quiet event-loop turns before deciding")
@@ -102,12 +105,26 @@ class ServerConfig(BaseModel):
     )
     default_ttl: float | None = Field(None, gt=0.0, description="ttl of commands without one")
     shutdown_timeout: float = Field(1.0, gt=0.0, description="wait for an in-flight execute")
+    execute_timeout: float = Field(
+        2.0, gt=0.0, description="longest robot.execute(); past it the command failed"
+    )
+    stop_timeout: float = Field(0.5, gt=0.0, description="longest robot.stop() (s)")
+    read_timeout: float = Field(1.0, gt=0.0, description="longest robot.read_state() (s)")
+    decision_keep: int = Field(
+        32, ge=0, description="submissions of each kind a Decision record lists (memory bound)"
+    )
     seed: int = Field(0, description="seed of the tie-break between equal priorities")
     subscriber_queue: int = Field(10_000, ge=1, description="records buffered per subscriber")
 
 
 class Decision(BaseModel):
-    """One decision: when, what won (``None`` if nothing could), and what lost."""
+    """One decision: when, what won (``None`` if nothing could), and what lost.
+
+    ``losers``, ``expired`` and ``refused`` list at most ``decision_keep``
+    submissions each (the first ones, in the order they were submitted), so that
+    the history is bounded in bytes, not only in decisions; ``omitted`` counts the
+    ones not listed.  Every one of them still got its own :class:`Verdict`.
+    """
 
     model_config = ConfigDict(frozen=True)
 
@@ -119,6 +136,7 @@ class Decision(BaseModel):
     losers: tuple[Submission, ...]
     expired: tuple[Submission, ...] = ()
     refused: tuple[Submission, ...] = ()
+    omitted: int = 0
 
 
 class Control(BaseModel):
@@ -145,6 +163,7 @@ NoticeEvent = Literal[
     "release",
     "deadman",
     "crash",
+    "stop-failed",
 ]
 
 
@@ -197,6 +216,10 @@ class _Pending:
         self.submitted_at = submitted_at
         self.future = future
         self.answered = False
+
+    def withdraw_if_cancelled(self, future: asyncio.Future[Verdict]) -> None:
+        if future.cancelled() and not self.answered:
+            self.client.server._withdraw(self)
 
     def submission(self) -> Submission:
         return Submission(
@@ -293,9 +316,12 @@ class Hold:
 class EmergencyExit:
     """An emergency exit: it bypasses the server and stops the robot directly.
 
-    :meth:`trigger` engages the emergency lock (no motion command is executed while
-    any exit is triggered), refuses every pending motion command, and calls the
-    robot's ``stop`` at once, whatever the arbiter is doing.  :meth:`release` lets
+    :meth:`trigger` calls the robot's ``stop`` at once, whatever the arbiter is
+    doing.  The only thing it does first is raise the emergency flag (a counter: no
+    motion command is executed while any exit is triggered, so none can slip in
+    while the stop is on its way).  Only after the stop does it refuse the pending
+    motion commands, log and announce, so its latency does not depend on how many
+    commands are pending, who subscribes or the log level.  :meth:`release` lets
     motion resume.
     """
 
@@ -307,8 +333,17 @@ class EmergencyExit:
         self.count = 0
 
     async def trigger(self, reason: str = "") -> None:
-        self.server._engage_emergency(self, reason)
-        await self.server._robot_stop(f"emergency exit {self.name!r}")
+        """Stop the robot now.
+
+        A stop that raises or does not answer within ``stop_timeout`` is logged and
+        announced (a ``stop-failed`` notice), and then raises :class:`RobotError`;
+        the exit stays triggered either way, and pending motion is refused."""
+        server = self.server
+        server._raise_emergency(self)
+        stopped = await server._robot_stop(f"emergency exit {self.name!r}")
+        server._emergency_raised(self, reason, stopped)
+        if not stopped:
+            raise RobotError(f"emergency exit {self.name!r}: the robot did not take the stop")
 
     def release(self) -> None:
         self.server._release_emergency(self)
@@ -340,7 +375,7 @@ class Subscription:
     def close(self) -> None:
         if not self.closed:
             self.closed = True
-            self._server._subscriptions.discard(self)
+            self._server._subscriptions.pop(self, None)
             self._push(None)
 
     def __aiter__(self) -> Subscription:
@@ -358,6 +393,18 @@ class Subscription:
 
 
 ClientBehaviour = Callable[[Client], Awaitable[None]]
+
+
+async def _uncancellable(task: asyncio.Future[Any]) -> bool:
+    """Wait for ``task`` to finish even if we are cancelled meanwhile (it must be
+    bounded in time itself); True if we were."""
+    cancelled = False
+    while not task.done():
+        try:
+            await asyncio.wait({task})
+        except asyncio.CancelledError:
+            cancelled = True
+    return cancelled
 
 
 class Server:
@@ -385,7 +432,7 @@ class Server:
         self._next_client_id = 1
         self._next_command_id = 1
         self._next_decision_id = 1
-        self._pending: list[_Pending] = []
+        self._pending: dict[int, _Pending] = {}  # by id, in submission order
         self._arrivals = 0
         self._wakeup = asyncio.Event()
         self._accepted_event = asyncio.Event()
@@ -397,7 +444,8 @@ class Server:
         self._exits: dict[str, EmergencyExit] = {}
         self._emergency_epoch = 0
         self._history: deque[Decision] = deque(maxlen=self.config.history_size)
-        self._subscriptions: set[Subscription] = set()
+        # A dict, not a set: records go to subscribers in the order they subscribed.
+        self._subscriptions: dict[Subscription, None] = {}
         self._state: RobotState | None = None
         self._control: Control | None = None
         self._last_accept: float | None = None
@@ -410,7 +458,7 @@ class Server:
         self._tasks: asyncio.TaskGroup | None = None
         self._arbiter: asyncio.Task[None] | None = None
         self._watchdog: asyncio.Task[None] | None = None
-        self._client_tasks: set[asyncio.Task[None]] = set()
+        self._client_tasks: dict[asyncio.Task[None], None] = {}
         self.verdict_counts: dict[Outcome, int] = dict.fromkeys(Outcome, 0)
 
     # ------------------------------------------------------------------ lifecycle
@@ -419,13 +467,18 @@ class Server:
         if self._running or self._stopping:
             raise RuntimeError("a Server can be entered once")
         self._loop = asyncio.get_running_loop()
+        # The first state is read before anything starts, so that a cancelled (or
+        # timed-out) entry leaves nothing running behind it.
+        with contextlib.suppress(Exception):
+            self._state = await self._bounded(
+                self.robot.read_state(), self.config.read_timeout, "read_state"
+            )
         self._tasks = asyncio.TaskGroup()
         await self._tasks.__aenter__()
         self._running = True
         self._arbiter = self._tasks.create_task(self._arbitrate(), name="server-arbiter")
+        self._arbiter.add_done_callback(self._arbiter_ended)
         self._watchdog = self._tasks.create_task(self._watch(), name="server-watchdog")
-        with contextlib.suppress(Exception):
-            self._state = await self.robot.read_state()
         logger.info("Server starts as process 0")
         self._notice("start")
         return self
@@ -437,7 +490,7 @@ class Server:
         for pending in self._take_pending():
             self._answer_alone(pending, Outcome.REFUSED, "the server is stopping")
         self._wakeup.set()
-        cancelled = False  # cancelled while letting an execute finish: do the rest, then say so
+        cancelled = False  # cancelled on the way out: do the rest, then say so
         try:
             if self._arbiter is not None and not self._arbiter.done():
                 try:
@@ -459,17 +512,63 @@ class Server:
                 # cancelled, so the group only waits for them and re-raises what
                 # they raised.
                 await self._tasks.__aexit__(None, None, None)
+            except asyncio.CancelledError:
+                cancelled = True
             finally:
-                # Whatever happened, the robot is stopped.  Shielded: a second
-                # cancellation must not cut the stop short.  If the body raised,
-                # its exception goes on, and a failing stop is only logged.
-                stop = self._robot_stop("server stopping", raising=exc is None)
-                await asyncio.shield(stop)
-                self._notice("stop")
-                for subscription in list(self._subscriptions):
-                    subscription.close()
+                try:
+                    # Whatever happened, the robot is stopped.  A second cancellation
+                    # does not cut the stop short, and the stop itself is bounded by
+                    # stop_timeout, so leaving takes bounded time even if it hangs.
+                    stop = asyncio.ensure_future(self._robot_stop("server stopping"))
+                    cancelled |= await _uncancellable(stop)
+                    if not stop.result():
+                        self._notice("stop-failed", None, "the final stop failed")
+                        if exc is None and not cancelled:
+                            raise RobotError(
+                                "the server stopped but the robot did not take the stop "
+                                "(see the log)"
+                            )
+                finally:
+                    self._notice("stop")
+                    for subscription in list(self._subscriptions):
+                        subscription.close()
         if cancelled:
             raise asyncio.CancelledError
+
+    def _arbiter_ended(self, task: asyncio.Task[None]) -> None:
+        """The arbiter survives every robot fault; should it end anyway (someone
+        cancelled it), the server stops taking commands instead of leaving them
+        unanswered, and the robot is stopped."""
+        if self._stopping:
+            return
+        self._running = False
+        logger.critical("the arbiter ended while the server was running; it takes no more")
+        for pending in self._take_pending():
+            self._answer_alone(pending, Outcome.REFUSED, "the server's arbiter ended")
+        self._notice("crash", None, "the arbiter ended")
+        if self._tasks is not None:
+            with contextlib.suppress(RuntimeError):  # the task group is already ending
+                self._tasks.create_task(self._robot_stop("the arbiter ended"))
+
+    async def _bounded(self, call: Awaitable[T], limit: float, what: str) -> T:
+        """Await a call into the robot for at most ``limit`` seconds.
+
+        A call that does not answer in time, or that raises ``CancelledError`` of
+        its own (nobody cancelled us), raises :class:`RobotError` saying so; a real
+        cancellation goes on as itself."""
+        deadline = asyncio.timeout(limit)
+        try:
+            async with deadline:
+                return await call
+        except TimeoutError:
+            if deadline.expired():
+                raise RobotError(f"robot.{what}() did not answer within {limit:g} s") from None
+            raise
+        except asyncio.CancelledError:
+            task = asyncio.current_task()
+            if task is not None and task.cancelling() == 0:
+                raise RobotError(f"robot.{what}() raised CancelledError of its own") from None
+            raise
 
     def _task_group(self) -> asyncio.TaskGroup:
         if self._tasks is None or not self._running:
@@ -503,9 +602,12 @@ class Server:
         tasks = self._task_group()
         client = self.connect(name, priority)
         task = tasks.create_task(self._run_behaviour(client, behaviour), name=f"client-{name}")
-        self._client_tasks.add(task)
-        task.add_done_callback(self._client_tasks.discard)
+        self._client_tasks[task] = None
+        task.add_done_callback(self._forget_client_task)
         return client
+
+    def _forget_client_task(self, task: asyncio.Task[None]) -> None:
+        self._client_tasks.pop(task, None)
 
     async def _run_behaviour(self, client: Client, behaviour: ClientBehaviour) -> None:
         try:
@@ -541,13 +643,9 @@ class Server:
             return
         client.connected = False
         self._clients.pop(client.name, None)
-        kept = []
-        for pending in self._pending:
-            if pending.client is client:
-                self._answer_alone(pending, Outcome.REFUSED, "its client disconnected")
-            else:
-                kept.append(pending)
-        self._pending = kept
+        for pending in [p for p in self._pending.values() if p.client is client]:
+            del self._pending[pending.id]
+            self._answer_alone(pending, Outcome.REFUSED, "its client disconnected")
         self._notice("disconnect", client.name)
 
     # ------------------------------------------------------------------ submission
@@ -576,13 +674,21 @@ class Server:
         ):
             self._answer_alone(pending, Outcome.REFUSED, self._refusal_reason())
         else:
-            self._pending.append(pending)
+            self._pending[pending.id] = pending
             self._arrivals += 1
             self._wakeup.set()
+            future.add_done_callback(pending.withdraw_if_cancelled)
         return future
 
+    def _withdraw(self, pending: _Pending) -> None:
+        """Its submitter gave up waiting: if it is still pending (its decision has
+        not begun), it is withdrawn and never executed."""
+        if self._pending.pop(pending.id, None) is not None:
+            self._answer_alone(pending, Outcome.WITHDRAWN, "its submitter stopped waiting")
+
     def _take_pending(self) -> list[_Pending]:
-        taken, self._pending = self._pending, []
+        taken = list(self._pending.values())
+        self._pending.clear()
         return taken
 
     # ------------------------------------------------------------------ the arbiter
@@ -593,7 +699,10 @@ class Server:
             self._wakeup.clear()
             if not self._pending or self._stopping:
                 continue
-            await self._settle()
+            try:
+                await self._settle()
+            except Exception:  # never expected; deciding late is better than never
+                logger.exception("settling failed; deciding now")
             if self._pending:
                 await self._decide_once(self._take_pending())
 
@@ -635,6 +744,7 @@ class Server:
                 if isinstance(error, asyncio.CancelledError)
                 else f"the server failed: {error!r}"
             )
+
             now = self._loop.time()
             for pending in batch:
                 if not pending.answered:
@@ -676,14 +786,18 @@ class Server:
                 lost += f", which {outcome}"
             for pending in choice.rejected:
                 self._answer(pending, Outcome.REJECTED, done, decision_id, executed, lost)
+        keep = self.config.decision_keep
+        listed = [choice.rejected[:keep], choice.expired[:keep], choice.refused[:keep]]
+        everyone = len(choice.rejected) + len(choice.expired) + len(choice.refused)
         decision = Decision(
             id=decision_id,
             time=now,
             winner=executed,
             outcome=outcome,
-            losers=tuple(p.submission() for p in choice.rejected),
-            expired=tuple(p.submission() for p in choice.expired),
-            refused=tuple(p.submission() for p in choice.refused),
+            losers=tuple(p.submission() for p in listed[0]),
+            expired=tuple(p.submission() for p in listed[1]),
+            refused=tuple(p.submission() for p in listed[2]),
+            omitted=everyone - sum(map(len, listed)),
         )
         self._history.append(decision)
         self._publish(decision)
@@ -692,12 +806,14 @@ class Server:
         epoch = self._emergency_epoch
         self._executing = winner
         try:
-            await self.robot.execute(winner.command)
+            await self._bounded(
+                self.robot.execute(winner.command), self.config.execute_timeout, "execute"
+            )
         except Exception as error:
             self._failures += 1
             if self._failures == 1:  # once per run of failures, not on every command
                 logger.error("robot failed to execute %s: %r", winner.command, error)
-            stopped = await self._robot_stop("a command failed", raising=False)
+            stopped = await self._robot_stop("a command failed")
             return Outcome.FAILED, repr(error) + ("" if stopped else "; stopping failed too")
         finally:
             self._executing = None
@@ -707,7 +823,7 @@ class Server:
         reason = ""
         if self._emergency_epoch != epoch and winner.command.is_motion:
             # An exit fired while this command was on its way: it must not restart motion.
-            stopped = await self._robot_stop("emergency exit during an execute", raising=False)
+            stopped = await self._robot_stop("emergency exit during an execute")
             reason = "executed, then stopped by an emergency exit"
             if not stopped:
                 reason += " (the stop failed)"
@@ -804,13 +920,15 @@ class Server:
 
     def _refuse_pending(self) -> None:
         lock, emergency = self._lock_priority(), self._emergency()
-        kept = []
-        for pending in self._pending:
-            if refuses(pending.command, pending.priority, lock, emergency):
-                self._answer_alone(pending, Outcome.REFUSED, self._refusal_reason())
-            else:
-                kept.append(pending)
-        self._pending = kept
+        refused = [
+            p for p in self._pending.values() if refuses(p.command, p.priority, lock, emergency)
+        ]
+        if not refused:
+            return
+        reason = self._refusal_reason()
+        for pending in refused:
+            del self._pending[pending.id]
+            self._answer_alone(pending, Outcome.REFUSED, reason)
 
     def emergency_exit(self, name: str) -> EmergencyExit:
         """The emergency exit called ``name`` (made on first use)."""
@@ -819,14 +937,21 @@ class Server:
             self._exits[name] = EmergencyExit(self, name)
         return self._exits[name]
 
-    def _engage_emergency(self, exit: EmergencyExit, reason: str) -> None:
-        exit.triggered = True
-        self._locks_changed()
+    def _raise_emergency(self, exit: EmergencyExit) -> None:
+        """The part of a trigger that comes before the stop: O(1), nothing else."""
+        if not exit.triggered:
+            exit.triggered = True
+            self._triggered += 1
+        self._emergency_epoch += 1
+
+    def _emergency_raised(self, exit: EmergencyExit, reason: str, stopped: bool) -> None:
+        """The rest of a trigger, once the stop has been called."""
         exit.reason = reason
         exit.count += 1
-        self._emergency_epoch += 1
         logger.warning("Emergency exit %s: %s", exit.name, reason or "triggered")
         self._notice("emergency", exit.name, reason)
+        if not stopped:
+            self._notice("stop-failed", exit.name, "the emergency stop failed")
         self._refuse_pending()
 
     def _release_emergency(self, exit: EmergencyExit) -> None:
@@ -858,24 +983,25 @@ class Server:
         if self._holds == 0:
             self._holds_released.set()
 
-    async def _robot_stop(self, why: str, *, raising: bool = True) -> bool:
-        """Stop the robot; True if it took the stop.  A failure is logged, and
-        re-raised unless ``raising`` is false."""
+    async def _robot_stop(self, why: str) -> bool:
+        """Stop the robot; True if it took the stop within ``stop_timeout``.  A stop
+        that raises or hangs is logged (as an error, with ``why``), never raised."""
         try:
-            await self.robot.stop()
+            await self._bounded(self.robot.stop(), self.config.stop_timeout, "stop")
         except Exception:
             logger.exception("robot.stop() failed (%s)", why)
-            if raising:
-                raise
             return False
         return True
 
     # ------------------------------------------------------------------ watchdog
 
     async def _watch(self) -> None:
-        """Idle and deadman: sleeps until the next deadline after the last accept."""
+        """Idle and deadman, on their own timer: sleeps until the next deadline after
+        the last accepted command, whatever the arbiter is doing (a hung
+        ``execute`` does not hold the deadman back)."""
         config = self.config
-        deadman_done = -1
+        deadman_done = -1  # the accept count the deadman last stopped the robot for
+        retry_at = -math.inf  # after a failed deadman stop: when to try again
         while True:
             if self._last_accept is None:
                 self._accepted_event.clear()
@@ -886,13 +1012,14 @@ class Server:
             if self._control is not None:
                 deadlines.append(last + config.idle_after)
             if config.deadman is not None and deadman_done != count:
-                deadlines.append(last + config.deadman)
+                deadlines.append(max(last + config.deadman, retry_at))
             if not deadlines:
                 self._accepted_event.clear()
                 await self._accepted_event.wait()
                 continue
             await asyncio.sleep(max(0.0, min(deadlines) - self._loop.time()))
             if self._accept_count != count:
+                retry_at = -math.inf
                 continue  # something was accepted meanwhile: new deadlines
             now = self._loop.time()
             if self._control is not None and now >= last + config.idle_after:
@@ -900,27 +1027,38 @@ class Server:
                 self._control = None
                 self._notice("idle", None, f"no command accepted for {now - last:.2f} s")
             deadman = config.deadman
-            if deadman is not None and deadman_done != count and now >= last + deadman:
-                deadman_done = count
-                await self._deadman(now - last)
+            if (
+                deadman is not None
+                and deadman_done != count
+                and now >= max(last + deadman, retry_at)
+            ):
+                if await self._deadman(now - last):
+                    deadman_done = count
+                else:
+                    retry_at = self._loop.time() + min(deadman, 1.0)
 
-    async def _deadman(self, quiet: float) -> None:
+    async def _deadman(self, quiet: float) -> bool:
+        """Stop the robot if it is moving (or cannot say); True once it is stopped
+        or was not moving, False if the stop failed (the watchdog tries again)."""
         try:
             state = await self.read_state()
             moving = state.motion is not Motion.STOPPED
         except Exception:
             moving = True  # cannot tell: stopping is the safe side
-        if moving and self._executing is None:
-            logger.warning("Deadman: robot moving, nothing accepted for %.2f s; stopping", quiet)
-            self._notice("deadman", None, f"nothing accepted for {quiet:.2f} s")
-            with contextlib.suppress(Exception):
-                await self._robot_stop("deadman")
+        if not moving:
+            return True
+        logger.warning("Deadman: robot moving, nothing accepted for %.2f s; stopping", quiet)
+        self._notice("deadman", None, f"nothing accepted for {quiet:.2f} s")
+        return await self._robot_stop("deadman")
 
     # ------------------------------------------------------------------ reading
 
     async def read_state(self) -> RobotState:
-        """Read the robot's state now (and keep it as :attr:`state`)."""
-        self._state = await self.robot.read_state()
+        """Read the robot's state now (and keep it as :attr:`state`); a robot that
+        does not answer within ``read_timeout`` raises :class:`RobotError`."""
+        self._state = await self._bounded(
+            self.robot.read_state(), self.config.read_timeout, "read_state"
+        )
         return self._state
 
     def note_state(self, state: RobotState) -> None:
@@ -966,12 +1104,10 @@ class Server:
         if self._stopping:
             subscription.close()
         else:
-            self._subscriptions.add(subscription)
+            self._subscriptions[subscription] = None
         return subscription
 
     def _publish(self, record: ServerRecord) -> None:
-        if not self._subscriptions:
-            return
         for subscription in self._subscriptions:
             subscription._push(record)
 

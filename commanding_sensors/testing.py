@@ -46,6 +46,10 @@ class RecordingRobot:
     lists executed commands in order (unless ``keep`` is false); ``stops`` counts
     stops and ``stops_while_executing`` those that came during an ``execute``.
     Setting ``stop_fails`` makes ``stop`` raise :class:`RobotError` (a dead link).
+    A robot that misbehaves worse: ``raises`` is what a failing ``execute`` raises
+    (default :class:`RobotError`; ``asyncio.CancelledError`` for a driver that leaks
+    one); ``stop_delay`` and ``read_delay`` make ``stop`` and ``read_state`` take that
+    long (``math.inf``: they hang); ``on_stop`` is called as each ``stop`` begins.
     ``limits`` are the robot's :class:`~commanding_sensors.robot.RobotLimits`.
     """
 
@@ -58,8 +62,13 @@ class RecordingRobot:
         on_execute: Callable[[Command], None] | None = None,
         keep: bool = True,
         limits: RobotLimits | None = None,
+        raises: Callable[[str], BaseException] = RobotError,
     ) -> None:
         self.limits = limits if limits is not None else RobotLimits()
+        self.raises = raises
+        self.stop_delay = 0.0
+        self.read_delay = 0.0
+        self.on_stop: Callable[[], None] | None = None
         self.delay = delay
         self.turns = turns
         self.fail_on = fail_on
@@ -85,7 +94,7 @@ class RecordingRobot:
             for _ in range(self.turns):
                 await asyncio.sleep(0)
             if self.fail_on is not None and self.fail_on(command):
-                raise RobotError(f"refused {command}")
+                raise self.raises(f"refused {command}")
             self.executed_count += 1
             if self.keep:
                 self.executed.append(command)
@@ -111,6 +120,9 @@ class RecordingRobot:
             )
 
     async def stop(self) -> None:
+        if self.on_stop is not None:
+            self.on_stop()
+        await _take(self.stop_delay)
         if self.stop_fails:
             raise RobotError("stop failed")
         self.stops += 1
@@ -127,6 +139,7 @@ class RecordingRobot:
         return asyncio.get_running_loop().time()
 
     async def read_state(self) -> RobotState:
+        await _take(self.read_delay)
         return RobotState(
             time=self._now(),
             pose=Pose(0.0, 0.0, 0.0),
@@ -149,3 +162,11 @@ class RecordingRobot:
 
     async def read_bumpers(self) -> BumperState:
         return BumperState(time=self._now(), pressed=(False,) * 8)
+
+
+async def _take(seconds: float) -> None:
+    """Take ``seconds`` (``inf``: for ever, until cancelled)."""
+    if seconds == math.inf:
+        await asyncio.get_running_loop().create_future()
+    elif seconds > 0:
+        await asyncio.sleep(seconds)
