@@ -395,6 +395,30 @@ class Subscription:
 ClientBehaviour = Callable[[Client], Awaitable[None]]
 
 
+class _Bound:
+    """The deadline of one call into the robot (see :meth:`Server._bounded`)."""
+
+    __slots__ = ("fired", "limit", "task", "timer")
+
+    def __init__(self, task: asyncio.Task[Any], limit: float) -> None:
+        self.task = task
+        self.limit = limit
+        self.timer: asyncio.TimerHandle | None = None
+        self.fired = False
+
+    def arm(self) -> None:
+        """The call is waiting: start its clock."""
+        self.timer = asyncio.get_running_loop().call_later(self.limit, self._fire)
+
+    def disarm(self) -> None:
+        if self.timer is not None:
+            self.timer.cancel()
+
+    def _fire(self) -> None:
+        self.fired = True
+        self.task.cancel()
+
+
 async def _uncancellable(task: asyncio.Future[Any]) -> bool:
     """Wait for ``task`` to finish even if we are cancelled meanwhile (it must be
     bounded in time itself); True if we were."""
@@ -555,20 +579,30 @@ class Server:
 
         A call that does not answer in time, or that raises ``CancelledError`` of
         its own (nobody cancelled us), raises :class:`RobotError` saying so; a real
-        cancellation goes on as itself."""
-        deadline = asyncio.timeout(limit)
+        cancellation goes on as itself.  The call is entered first and its timer
+        armed only once it waits (on the next turn of the loop), so that an
+        emergency stop reaches the robot with as little as possible before it."""
+        task = asyncio.current_task()
+        assert task is not None
+        bound = _Bound(task, limit)
+        arming = self._loop.call_soon(bound.arm)
         try:
-            async with deadline:
-                return await call
-        except TimeoutError:
-            if deadline.expired():
-                raise RobotError(f"robot.{what}() did not answer within {limit:g} s") from None
-            raise
+            result = await call
         except asyncio.CancelledError:
-            task = asyncio.current_task()
-            if task is not None and task.cancelling() == 0:
+            if bound.fired:
+                if task.uncancel() == 0:
+                    raise RobotError(f"robot.{what}() did not answer within {limit:g} s") from None
+                raise  # cancelled by someone else as well
+            if task.cancelling() == 0:
                 raise RobotError(f"robot.{what}() raised CancelledError of its own") from None
             raise
+        else:
+            if bound.fired:
+                task.uncancel()  # the call swallowed our cancellation: forget it
+            return result
+        finally:
+            arming.cancel()
+            bound.disarm()
 
     def _task_group(self) -> asyncio.TaskGroup:
         if self._tasks is None or not self._running:
