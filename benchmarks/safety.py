@@ -22,10 +22,10 @@ the 0 figure.  Wall-clock figures: run it on an idle machine.
 from __future__ import annotations
 
 import asyncio
+import io
 import json
 import logging
 import math
-import os
 import statistics
 import sys
 import time
@@ -76,24 +76,28 @@ async def trials(pending: int, count: int) -> list[float]:
     return latencies
 
 
+class _Discard(io.TextIOBase):
+    def write(self, text: str) -> int:
+        return len(text)
+
+
 async def main() -> dict[str, object]:
     logging.getLogger("commanding_sensors").setLevel(logging.INFO)
-    with open(os.devnull, "w") as null:
-        handler = logging.StreamHandler(null)
-        logging.getLogger().addHandler(handler)
-        report: dict[str, object] = {"benchmark": "safety", "unit": "us"}
-        figures: dict[int, dict[str, float]] = {}
-        for size in SIZES:
-            print(f"... {size:,} pending, {TRIALS[size]} trials", file=sys.stderr)
-            values = await trials(size, TRIALS[size])
-            figures[size] = {
-                "p50": percentile(values, 50),
-                "p99": percentile(values, 99),
-                "max": max(values),
-                "trials": len(values),
-            }
-            report[f"pending_{size}"] = figures[size]
-        logging.getLogger().removeHandler(handler)
+    handler = logging.StreamHandler(_Discard())  # formats every record, keeps none
+    logging.getLogger().addHandler(handler)
+    report: dict[str, object] = {"benchmark": "safety", "unit": "us"}
+    figures: dict[int, dict[str, float]] = {}
+    for size in SIZES:
+        print(f"... {size:,} pending, {TRIALS[size]} trials", file=sys.stderr)
+        values = await trials(size, TRIALS[size])
+        figures[size] = {
+            "p50": percentile(values, 50),
+            "p99": percentile(values, 99),
+            "max": max(values),
+            "trials": len(values),
+        }
+        report[f"pending_{size}"] = figures[size]
+    logging.getLogger().removeHandler(handler)
     ratio = figures[100_000]["p99"] / figures[0]["p99"]
     report["targets"] = {
         "p99_under_100us": all(f["p99"] < 100 for f in figures.values()),
