@@ -50,6 +50,7 @@ ops = st.one_of(
     st.tuples(st.just("shutdown")),
     st.tuples(st.just("stop_breaks")),
     st.tuples(st.just("stop_works")),
+    st.tuples(st.just("withdraw"), st.integers(1, 4)),
 )
 
 
@@ -87,6 +88,7 @@ async def play(script: list[tuple[object, ...]], turns: int, seed: int) -> None:
     robot = RecordingRobot(turns=turns, fail_on=lambda c: c.speed == 0.13, on_execute=on_execute)
     server = Server(robot, seed=seed, deadman=0.3, idle_after=0.2)
     async with server:
+        stream = server.subscribe()
         clients = [server.connect(f"c{i}", priority=1 + i * 3) for i in range(CLIENTS)]
         locks = []
         exit = server.emergency_exit("bumpers")
@@ -137,15 +139,24 @@ async def play(script: list[tuple[object, ...]], turns: int, seed: int) -> None:
                     robot.stop_fails = False
                 case ("release",):
                     exit.release()
+                case ("withdraw", int(k)):
+                    if len(submitted) >= k:
+                        submitted[-k].future.cancel()  # its submitter gives up waiting
                 case ("shutdown",):
                     break
         robot.stop_fails = False  # so that leaving can stop it
     history = server.history
 
     # Rule 4: every submitted command has exactly one verdict (answering twice raises
-    # inside the server; here: every future is resolved and the counts add up).
+    # inside the server; here: every future is resolved and the counts add up).  A
+    # submitter that gave up hears nothing; its verdict is on the server's stream.
     assert all(sent.future.done() for sent in submitted)
-    verdicts = [sent.future.result() for sent in submitted]
+    streamed = {id(r.command): r async for r in stream if isinstance(r, Verdict)}
+    verdicts = [
+        streamed[id(sent.command)] if sent.future.cancelled() else sent.future.result()
+        for sent in submitted
+    ]
+    assert all(streamed[id(s.command)] == v for s, v in zip(submitted, verdicts, strict=True))
     assert sum(server.verdict_counts.values()) == len(submitted)
     assert len({v.id for v in verdicts}) == len(verdicts)
 
