@@ -166,7 +166,7 @@ def test_every_worked_example_in_the_protocol_doc_is_a_good_frame():
 
     doc = Path(__file__).parent.parent / "docs" / "protocol.md"
     lines = [ln.strip() for ln in doc.read_text().splitlines() if ln.startswith("    aa 55")]
-    assert len(lines) == 20
+    assert len(lines) == 21
     for line in lines:
         codec = Codec()
         wire = bytes.fromhex(line)

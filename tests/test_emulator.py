@@ -28,7 +28,6 @@ from commanding_sensors import Command, Motion, Pose, RecordingRobot
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import SerialRobot
 from commanding_sensors.serial.emulator import (
-    RECONNECT_WINDOW,
     Serving,
     back_to_start,
     experiment_world,
@@ -121,8 +120,9 @@ def test_keep_pose_keeps_the_robot_where_the_last_session_left_it() -> None:
 
 
 def test_the_same_driver_coming_back_does_not_start_over() -> None:
-    """A ``HELLO`` that goes on from the last session's numbering is the driver
-    reconnecting after an outage, not a new client: the robot is not moved."""
+    """A ``HELLO`` with the last session's id is its driver reconnecting after an
+    outage, whatever its sequence number: the robot is not moved.  Another id is a
+    new driver: the robot starts over."""
     serving, robot = simulator("--experiment", "experiment1")
     codec = Codec()
     replies: asyncio.Queue[Any] = asyncio.Queue()
@@ -143,20 +143,20 @@ def test_the_same_driver_coming_back_does_not_start_over() -> None:
                         if received.seq == seq:
                             return received.message
 
-                assert isinstance(await ask(100, Hello(1)), Welcome)
+                assert isinstance(await ask(100, Hello(session=7)), Welcome)
                 await ask(101, Execute(Command.go_forward(0.5)))
                 await asyncio.sleep(0.5)
                 moved = robot.true_pose
                 assert moved.x > robot.world.start.x + 0.1
-                # Back after a few lost requests: the numbering goes on.
-                assert isinstance(await ask(101 + RECONNECT_WINDOW, Hello(1)), Welcome)
+                # Back after many lost requests: the same session.
+                assert isinstance(await ask(3000, Hello(session=7)), Welcome)
                 assert robot.true_pose.x >= moved.x
-                status = await ask(101 + RECONNECT_WINDOW + 1, Read(Reading.STATUS))
+                status = await ask(3001, Read(Reading.STATUS))
                 assert isinstance(status, Status) and status.pose.x > 0.1
-                # A new driver's numbers have nothing to do with the last one's.
-                assert isinstance(await ask(40000, Hello(1)), Welcome)
+                # Another session id, even numbered on from the last: a new driver.
+                assert isinstance(await ask(3002, Hello(session=8)), Welcome)
                 assert robot.true_pose == robot.world.start
-                status = await ask(40001, Read(Reading.STATUS))
+                status = await ask(3003, Read(Reading.STATUS))
                 assert isinstance(status, Status) and status.pose == Pose(0.0, 0.0, 0.0)
                 assert served.emulator.stats.sessions == 3
                 assert served.emulator.stats.new_sessions == 2

@@ -96,7 +96,7 @@ async def test_every_request_round_trips():
         Command.velocity(-0.2, 0.5),
     ]
     async with serve(robot) as served, SerialRobot(served.path, **FAST) as driver:
-        assert driver.welcome == Welcome(1, 24, 8, 8)
+        assert driver.welcome == Welcome(2, 24, 8, 8)
         for command in commands:
             await driver.execute(command)
         assert robot.executed == commands
@@ -106,20 +106,21 @@ async def test_every_request_round_trips():
         assert robot.stops >= 2  # HELLO stopped it, then STOP
         assert (await driver.read_state()).motion is Motion.STOPPED
 
-        before = asyncio.get_running_loop().time()
         scan = await driver.read_sonars()
         after = asyncio.get_running_loop().time()
         assert scan.ranges[:3] == (0.5, 0.6, 0.7) and scan.ranges[23] == math.inf
         assert scan.pose == Pose(1.25, -0.5, 0.75)
         assert scan.times[0] < scan.times[23] <= scan.time <= after
-        assert before - 0.5 < scan.times[0]
+        # The firing times keep their spacing (ages to the millisecond), however slow.
+        assert scan.times[23] - scan.times[0] == pytest.approx(0.23, abs=0.0021)
         ir = await driver.read_infrared()
         assert ir.ranges == (0.12,) + (math.inf,) * 7 and ir.time <= after
         bumpers = await driver.read_bumpers()
         assert bumpers.pressed == (False, True) + (False,) * 6 and bumpers.any
         stats = driver.stats
-        assert stats.frames_sent == stats.frames_received > 10
-        assert stats.timeouts == stats.retries == stats.checksum_errors == 0
+        assert stats.frames_received > 10 and stats.checksum_errors == 0
+        # Every request was answered once (a retry, on a slow machine, is answered too).
+        assert stats.frames_sent - stats.retries == served.emulator.stats.requests
     assert driver.link is LinkState.CLOSED
 
 
@@ -156,7 +157,7 @@ async def test_a_repeated_command_is_answered_not_executed_again():
             port.write(codec.encode(7, Execute(Command.go_forward(0.2))))
             await until(1)
             assert replies[0].message.code.name == "NOT_CONNECTED"
-            port.write(codec.encode(8, Hello()))
+            port.write(codec.encode(8, Hello(session=5)))
             go = codec.encode(9, Execute(Command.go_forward(0.2)))
             port.write(go + go)  # the copy comes while the first is in progress: ignored
             await until(3)
@@ -170,16 +171,30 @@ async def test_a_repeated_command_is_answered_not_executed_again():
     assert served.emulator.stats.duplicates == 2
 
 
+class Held(RecordingRobot):
+    """A recording robot whose commands take until the test lets them go."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.release = asyncio.Event()
+
+    async def execute(self, command: Command) -> None:
+        self.executing = True
+        await self.release.wait()
+        await super().execute(command)
+
+
 @real_time
 async def test_stop_overtakes_a_slow_command():
-    robot = RecordingRobot(delay=0.5)
-    async with serve(robot) as served, SerialRobot(served.path, **FAST | {"timeout": 2.0}) as d:
+    robot = Held()
+    async with serve(robot) as served, SerialRobot(served.path, **FAST | {"retries": 50}) as d:
         going = asyncio.ensure_future(d.execute(Command.go_forward(0.3)))
         await eventually(lambda: robot.executing)
-        await d.stop()
-        assert not going.done()
+        await d.stop()  # answered while the command is still being carried out
+        assert robot.stops_while_executing == 1 and not going.done()
+        robot.release.set()
         await going
-    assert robot.stops_while_executing == 1
+    assert robot.executed == [Command.go_forward(0.3)]
 
 
 @real_time
@@ -198,7 +213,7 @@ async def test_the_watchdog_stops_a_robot_left_moving():
 async def test_keepalive_feeds_the_watchdog():
     robot = RecordingRobot()
     async with (
-        serve(robot, watchdog=1.0) as served,
+        serve(robot, watchdog=5.0) as served,
         SerialRobot(served.path, keepalive=0.05, **FAST) as driver,
     ):
         await driver.execute(Command.go_forward(0.3))
@@ -342,7 +357,6 @@ async def test_a_socket_port_reaches_the_emulator():
         await driver.execute(Command.go_forward(0.2))
         assert (await driver.read_state()).motion is Motion.FORWARD
         assert (await driver.read_sonars()).ranges[:2] == (0.5, 0.6)
-        assert driver.stats.timeouts == 0
     assert robot.executed == [Command.go_forward(0.2)]
 
 

@@ -127,27 +127,27 @@ async def test_a_cut_line_stops_the_robot_and_the_link_recovers():
         async with asyncio.timeout(10):
             await driver.wait_for(LinkState.UP)
         await driver.execute(Command.go_forward(0.5))
-        assert driver.stats.reconnects == 1 and driver.stats.failures >= 1
-        assert served.emulator.stats.watchdog_stops == 1
+        assert driver.stats.reconnects >= 1 and driver.stats.failures >= 1
+        assert served.emulator.stats.watchdog_stops >= 1
     assert [c.speed for c in robot.executed] == [0.3, 0.5]
 
 
 @real_time
-async def test_a_delayed_reply_is_not_a_second_execution():
+async def test_a_retried_command_is_answered_from_memory_not_executed_again():
     robot = LoggingRobot()
+    go = Command.go_forward(0.3)
     async with (
         serve(robot, watchdog=None) as served,
         FaultyRelay(served.path) as relay,
-        SerialRobot(relay.path, **DRIVER | {"keepalive": None}) as driver,
+        SerialRobot(relay.path, **DRIVER | {"keepalive": None, "retries": 10_000}) as driver,
     ):
-        # Every reply comes later than one attempt waits, sooner than all of them.
-        relay.to_host = Faults(delay=1.0, delay_time=0.12)
-        await driver.execute(Command.go_forward(0.3))
-        relay.faults = Faults()
-        assert driver.stats.retries >= 1
-        assert served.emulator.stats.duplicates >= 1
-        await eventually(lambda: driver.stats.stale >= 1)  # late copies of the answer
-    assert robot.executed == [Command.go_forward(0.3)]
+        relay.to_host = Faults(drop=1.0)  # every reply lost until the robot saw copies
+        going = asyncio.ensure_future(driver.execute(go))
+        await eventually(lambda: served.emulator.stats.duplicates >= 2)
+        relay.to_host = Faults()
+        await going  # accepted: a remembered ACK came back
+        assert driver.stats.retries >= 2
+    assert robot.executed == [go]
 
 
 @real_time

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
-from .framing import MAX_PAYLOAD, Frame, FrameDecoder, FramingStats, encode_frame
+from .framing import MAX_PAYLOAD, Frame, FrameDecoder, FramingStats, encode_frame, worth_logging
 from .messages import LABMATE, Message, MessageSet, ProtocolError, UnknownType
 
 log = logging.getLogger(__name__)
@@ -64,7 +64,14 @@ class Codec:
                 message: Message | Malformed = self.messages.decode(frame.type, frame.payload)
             except ProtocolError as exc:
                 self.malformed += 1
-                log.warning("codec: seq %d: %s", frame.seq, exc)
+                level = logging.WARNING if worth_logging(self.malformed) else logging.DEBUG
+                log.log(
+                    level,
+                    "codec: seq %d: %s (malformed: %d so far)",
+                    frame.seq,
+                    exc,
+                    self.malformed,
+                )
                 message = Malformed(frame.type, str(exc), isinstance(exc, UnknownType))
             out.append(Received(frame.seq, message))
         return out

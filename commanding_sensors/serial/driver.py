@@ -59,6 +59,7 @@ from .messages import (
     Execute,
     Hello,
     Infrared,
+    LabmateMessages,
     MessageSet,
     Ping,
     Read,
@@ -68,7 +69,9 @@ from .messages import (
     Sonars,
     Status,
     Welcome,
+    fit_to_wire,
 )
+from .session import Numbering
 
 log = logging.getLogger(__name__)
 
@@ -153,9 +156,11 @@ class SerialRobot:
         **serial_options: Any,
     ) -> None:
         self.url = url
-        self.limits = limits if limits is not None else RobotLimits()
+        limits = limits if limits is not None else RobotLimits()
+        self.limits = fit_to_wire(limits) if isinstance(messages, LabmateMessages) else limits
         """What the robot at the other end can do (the server checks commands
-        against these at ``submit``); the LABMATE's by default."""
+        against these at ``submit``); the LABMATE's by default, never beyond what
+        the wire encoding carries (:func:`~.messages.fit_to_wire`)."""
         self.baudrate = baudrate
         self.timeout = timeout
         self.retries = retries
@@ -169,7 +174,12 @@ class SerialRobot:
         """The robot's answer to the last ``HELLO``."""
         self.link = LinkState.CLOSED
         self._stats = LinkStats()
-        self._seq = random.randrange(SEQ_MODULO)  # unlike the last driver's numbers
+        self.session = random.randrange(2**32)
+        """This driver's session id, sent in every ``HELLO``: the robot recognises a
+        retry across a reconnection by it (``docs/protocol.md``, "Exactly once")."""
+        self._numbers = Numbering(random.randrange(SEQ_MODULO))
+        self._room = asyncio.Event()
+        """Set when a request leaves the window of requests in flight."""
         self._pending: dict[int, _Pending] = {}
         self._port: Link | None = None
         self._changed = asyncio.Event()
@@ -235,6 +245,10 @@ class SerialRobot:
             self.on_link(state)
 
     def _link_down(self, why: str) -> None:
+        """The link is down: every request in flight fails now (it is not sent
+        again: the ``HELLO`` that brings the link back stops the robot, after any
+        copy of it already on the wire)."""
+        self._fail_pending(why)
         if self.link in (LinkState.UP, LinkState.CONNECTING):
             self._set_link(LinkState.DOWN, why)
 
@@ -294,7 +308,7 @@ class SerialRobot:
                 self._set_link(LinkState.DOWN, f"cannot open: {exc}")
                 return False
         try:
-            self.welcome, _ = await self._exchange(Hello(VERSION), Welcome)
+            self.welcome, _ = await self._exchange(Hello(VERSION, self.session), Welcome)
         except RobotError as exc:
             self._link_down(f"no answer to HELLO: {exc}")
             return False
@@ -328,9 +342,12 @@ class SerialRobot:
         port = self._port
         if port is None:
             raise RobotError(f"serial port not open: {_name(message)} not sent")
-        seq = self._seq
-        self._seq = (seq + 1) % SEQ_MODULO
-        frame = self.codec.encode(seq, message)
+        seq = await self._number(message)
+        try:
+            frame = self.codec.encode(seq, message)
+        except ValueError as exc:  # a value the wire cannot carry: never sent
+            self._release(seq)
+            raise RobotError(f"{_name(message)} cannot be sent: {exc}") from None
         future: _Pending = asyncio.get_running_loop().create_future()
         self._pending[seq] = future
         wait = self.attempt_timeout(len(frame))
@@ -349,13 +366,15 @@ class SerialRobot:
                 self._stats.timeouts += 1
             else:
                 self._stats.failures += 1
+                del self._pending[seq]
                 self._link_down(f"no reply to {_name(message)}")
                 raise RobotError(
                     f"{_name(message)} not acknowledged after {1 + self.retries} attempts"
                 )
             reply, at = future.result()
         finally:
-            del self._pending[seq]
+            self._pending.pop(seq, None)
+            self._release(seq)
         if isinstance(reply, Error):
             if reply.code is ErrorCode.NOT_CONNECTED:
                 self._link_down("the robot's controller restarted")
@@ -363,6 +382,25 @@ class SerialRobot:
         if not isinstance(reply, expect):
             raise RobotError(f"{_name(message)} answered with {type(reply).__name__}")
         return reply, at
+
+    async def _number(self, message: Request) -> int:
+        """The next sequence number; while the oldest request in flight would fall
+        behind the robot's window, wait for it to end (it ends within its attempts)."""
+        seq = self._numbers.take()
+        if seq is not None:
+            return seq
+        try:
+            async with asyncio.timeout((1 + self.retries) * self.attempt_timeout(LONGEST_FRAME)):
+                while (seq := self._numbers.take()) is None:
+                    self._room.clear()
+                    await self._room.wait()
+        except TimeoutError:
+            raise RobotError(f"{_name(message)} not sent: too many requests in flight") from None
+        return seq
+
+    def _release(self, seq: int) -> None:
+        self._numbers.release(seq)
+        self._room.set()
 
     # ---- Robot --------------------------------------------------------------------
 

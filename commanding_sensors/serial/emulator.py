@@ -30,7 +30,6 @@ import logging
 import math
 import signal
 import sys
-from collections import OrderedDict
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +37,7 @@ from pathlib import Path
 from ..commands import Command, CommandName
 from ..robot import INFRARED_COUNT, SONAR_COUNT, Robot, RobotError
 from .codec import Codec, Malformed
+from .framing import worth_logging
 from .link import Link, PseudoTerminal, open_link
 from .messages import (
     VERSION,
@@ -57,17 +57,11 @@ from .messages import (
     Status,
     Welcome,
 )
+from .session import Deduplicator, Ticket, Verdict
 
 log = logging.getLogger(__name__)
 
-MEMORY = 64
-"""How many commands' sequence numbers a session remembers."""
 BUMPER_COUNT = 8
-RECONNECT_WINDOW = 256
-"""A ``HELLO`` whose sequence number is at most this far past the last frame heard
-is the same driver coming back after an outage (a driver goes on numbering where
-it was; a new one starts at a random number): it does not start a new session for
-:attr:`Emulator.on_session`."""
 
 OnSession = Callable[[], Awaitable[None]]
 
@@ -78,14 +72,23 @@ class EmulatorStats:
     executed: int = 0
     """Commands carried out (each at most once per sequence number)."""
     duplicates: int = 0
-    """Commands that came again and were answered from memory, not executed."""
+    """Commands that came again and were answered from memory (or ignored while
+    in progress), not executed."""
+    too_old: int = 0
+    """Requests numbered behind the window, refused ``ERROR TOO_OLD``, not executed."""
     errors: int = 0
     """``ERROR`` replies sent."""
     watchdog_stops: int = 0
     sessions: int = 0
     """``HELLO`` requests answered (a driver coming back after an outage says it again)."""
     new_sessions: int = 0
-    """``HELLO`` requests that started a new session (a new driver, not one coming back)."""
+    """``HELLO`` requests that started a new session (another session id than the
+    last: a new driver, not one coming back)."""
+
+
+_Job = tuple[int, Message, bool, Ticket | None]
+"""A request to carry out: its sequence number, message, whether it opens a new
+session (a ``HELLO``) and, for a command, its ticket for the session's memory."""
 
 
 class Emulator:
@@ -99,9 +102,9 @@ class Emulator:
     ``on_session``: awaited on the ``HELLO`` of each new session, after the robot
     has stopped and before ``WELCOME`` (an error in it is the ``HELLO``'s
     ``ERROR ROBOT_ERROR``); e.g. :func:`back_to_start` for a simulator.  A
-    ``HELLO`` from the driver of the last session coming back after an outage
-    (its sequence numbers go on, see :data:`RECONNECT_WINDOW`) is not a new one:
-    the robot stays where it is.
+    ``HELLO`` with the last session's id (its driver coming back after an outage)
+    is not a new one: the robot stays where it is, and the commands it remembers
+    are still recognised (:class:`~.session.Deduplicator`).
     """
 
     def __init__(
@@ -120,9 +123,9 @@ class Emulator:
         self.codec = codec or Codec()
         self.stats = EmulatorStats()
         self.connected = False
-        self._memory: OrderedDict[int, bytes | None] = OrderedDict()
-        self._queue: asyncio.Queue[tuple[int, Message, bool]] = asyncio.Queue()
-        self._last_seq: int | None = None
+        self.sessions = Deduplicator()
+        """Which session is open and which commands it has seen."""
+        self._queue: asyncio.Queue[_Job] = asyncio.Queue()
         self._write: Callable[[bytes], None] | None = None
         self._stops: set[asyncio.Task[None]] = set()
         self._heard = 0.0
@@ -135,7 +138,6 @@ class Emulator:
             self._heard = asyncio.get_running_loop().time()
             self._tripped = False
             self._dispatch(received.seq, received.message)
-            self._last_seq = received.seq
 
     def _dispatch(self, seq: int, message: Message | Malformed) -> None:
         self.stats.requests += 1
@@ -144,45 +146,43 @@ class Emulator:
             self._reply(seq, Error(code, message.reason))
             return
         new_session = False
+        ticket: Ticket | None = None
         if isinstance(message, Hello):
             self.connected = True
             self.stats.sessions += 1
-            self._memory.clear()
-            new_session = not self._continues(seq)
+            new_session = self.sessions.hello(message.session, seq)
             if new_session:
                 self.stats.new_sessions += 1
-            elif self.on_session is not None:
-                log.warning(
-                    "emulator: HELLO %d goes on from %s: the same driver coming back; "
-                    "the robot stays where it is",
-                    seq,
-                    self._last_seq,
+            else:
+                log.info(
+                    "emulator: session %#x is back; the robot stays where it is", message.session
                 )
         elif not self.connected:
             self._reply(seq, Error(ErrorCode.NOT_CONNECTED, "say HELLO first"))
             return
-        if isinstance(message, Execute):
-            if seq in self._memory:
-                self.stats.duplicates += 1
-                answer = self._memory[seq]
-                if answer is not None:  # else: still in progress, its reply will come
-                    self._send(answer)
+        else:
+            decision = self.sessions.receive(seq, isinstance(message, Execute))
+            if decision.verdict is Verdict.TOO_OLD:
+                self.stats.too_old += 1
+                level = logging.WARNING if worth_logging(self.stats.too_old) else logging.DEBUG
+                log.log(level, "emulator: seq %d is behind the window: refused", seq)
+                self._reply(seq, Error(ErrorCode.TOO_OLD, "sequence number behind the window"))
                 return
-            self._memory[seq] = None
-            while len(self._memory) > MEMORY:
-                self._memory.popitem(last=False)
+            ticket = decision.ticket
+            if decision.verdict is not Verdict.NEW:
+                self.stats.duplicates += 1
+                if decision.reply is not None:  # else: in progress, its reply will come
+                    self._send(decision.reply)
+                return
+        if isinstance(message, Execute):
             if message.command.name is CommandName.STOP:
-                task = asyncio.get_running_loop().create_task(self._handle(seq, message, False))
+                task = asyncio.get_running_loop().create_task(
+                    self._handle((seq, message, False, ticket))
+                )
                 self._stops.add(task)
                 task.add_done_callback(self._stops.discard)
                 return
-        self._queue.put_nowait((seq, message, new_session))
-
-    def _continues(self, seq: int) -> bool:
-        """Whether a ``HELLO`` numbered ``seq`` goes on from the last frame heard."""
-        if self._last_seq is None:
-            return False
-        return (seq - self._last_seq) % 65536 <= RECONNECT_WINDOW
+        self._queue.put_nowait((seq, message, new_session, ticket))
 
     # ---- carrying out ------------------------------------------------------------
 
@@ -197,14 +197,15 @@ class Emulator:
                 if self.watchdog is not None:
                     group.create_task(self._watch(self.watchdog))
                 while True:
-                    seq, message, new_session = await self._queue.get()
+                    job = await self._queue.get()
+                    message = job[1]
                     if isinstance(message, Read) and message.what is Reading.SONARS:
                         # The ring fires for a few hundred milliseconds: meanwhile the
                         # controller goes on taking commands and the other reads, as a
                         # real one does (the robot itself fires one ring at a time).
-                        group.create_task(self._handle(seq, message, new_session))
+                        group.create_task(self._handle(job))
                     else:
-                        await self._handle(seq, message, new_session)
+                        await self._handle(job)
         finally:
             self._write = None
             for task in list(self._stops):
@@ -214,7 +215,8 @@ class Emulator:
             except Exception:
                 log.exception("emulator: the robot did not stop at the end")
 
-    async def _handle(self, seq: int, message: Message, new_session: bool) -> None:
+    async def _handle(self, job: _Job) -> None:
+        seq, message, new_session, ticket = job
         try:
             reply = await self._carry_out(message, new_session)
         except RobotError as exc:
@@ -223,8 +225,8 @@ class Emulator:
             log.exception("emulator: %s failed", message)
             reply = Error(ErrorCode.ROBOT_ERROR, f"{type(exc).__name__}: {exc}")
         frame = self._reply(seq, reply)
-        if isinstance(message, Execute) and seq in self._memory:
-            self._memory[seq] = frame
+        if ticket is not None:
+            self.sessions.answered(ticket, frame)
 
     async def _carry_out(self, message: Message, new_session: bool = False) -> Reply:
         robot = self.robot

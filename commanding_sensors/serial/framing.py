@@ -17,7 +17,8 @@ for a payload that will never come; the CRC covers everything after the marker.
 :class:`FrameDecoder` is sans-I/O (as h11 is): :meth:`~FrameDecoder.feed` takes any
 bytes, returns the whole frames they complete, keeps a partial frame for the next
 call, skips garbage up to the next start marker, and never raises.  Every rejected
-frame is counted in :attr:`FrameDecoder.stats` and logged.
+frame is counted in :attr:`FrameDecoder.stats` and logged (a warning for the 1st, 10th,
+100th... of each kind: :func:`worth_logging`).
 """
 
 from __future__ import annotations
@@ -46,6 +47,15 @@ def crc16(data: bytes) -> int:
     (check value: ``crc16(b"123456789") == 0x29B1``).
     """
     return binascii.crc_hqx(data, 0xFFFF)
+
+
+def worth_logging(count: int) -> bool:
+    """Whether the ``count``-th of a repeated warning is logged: the 1st, 10th,
+    100th, 1000th... (the rest at debug level), so a flood of garbage costs a few
+    lines, not one a frame; the counters say exactly how many there were."""
+    while count >= 10 and count % 10 == 0:
+        count //= 10
+    return count == 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,7 +155,9 @@ class FrameDecoder:
             del self._buffer[:count]
 
     def _reject(self, counter: str, why: str) -> None:
-        setattr(self.stats, counter, getattr(self.stats, counter) + 1)
-        log.warning("framing: rejected a frame: %s", why)
+        count = getattr(self.stats, counter) + 1
+        setattr(self.stats, counter, count)
+        level = logging.WARNING if worth_logging(count) else logging.DEBUG
+        log.log(level, "framing: rejected a frame: %s (%s: %d so far)", why, counter, count)
         # Drop the marker's first byte; the next search starts inside the bad frame.
         self._skip(1)

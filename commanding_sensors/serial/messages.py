@@ -33,10 +33,11 @@ from typing import Protocol
 from pydantic import ValidationError
 
 from ..commands import Command, CommandName
-from ..robot import Motion, Pose
+from ..robot import Motion, Pose, RobotLimits
 
-VERSION = 1
-"""The message set's version, exchanged in ``HELLO`` / ``WELCOME``."""
+VERSION = 2
+"""The message set's version, exchanged in ``HELLO`` / ``WELCOME`` (2: ``HELLO``
+carries the driver's session id; ``ERROR TOO_OLD``)."""
 
 
 class ProtocolError(Exception):
@@ -83,6 +84,8 @@ class ErrorCode(IntEnum):
     """No ``HELLO`` since the robot's controller started: say hello first."""
     ROBOT_ERROR = 4
     """The low-level controller raised; the text is its message."""
+    TOO_OLD = 5
+    """The request's sequence number is behind the robot's window: not carried out."""
 
 
 class Reading(StrEnum):
@@ -99,10 +102,12 @@ class Reading(StrEnum):
 
 @dataclass(frozen=True, slots=True)
 class Hello:
-    """Open a session: the robot stops, forgets remembered sequence numbers and
-    answers :class:`Welcome`."""
+    """Open a session, or come back to it: the robot stops and answers
+    :class:`Welcome`.  ``session`` is the id the driver chose once (0 to 2**32 - 1);
+    the robot forgets the sequence numbers it remembers only for another id."""
 
     version: int = VERSION
+    session: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -203,19 +208,49 @@ class MessageSet(Protocol):
 # ---- fixed-point helpers --------------------------------------------------
 
 _I32 = (-(2**31), 2**31 - 1)
+MICRO = 1e6
+"""Fixed-point scale of every int32 quantity: micrometres, microradians, microdegrees."""
+WIRE_MAX = _I32[1] / MICRO
+"""The largest magnitude an int32 quantity carries: 2147.483647 (m/s, rad/s, degrees)."""
+WIRE_MIN_TURN = 1 / MICRO
+"""The smallest turn the wire tells from no turn: one microdegree."""
 NO_ECHO = 0xFFFF
 MAX_AGE_MS = 0xFFFF
 MAX_TEXT = 200
 """Longest ``ERROR`` text in bytes (longer texts are cut)."""
 
 
-def _fixed(value: float, scale: float, name: str) -> int:
+def _fixed(value: float, name: str) -> int:
+    """``value`` in micro-units as an int32; ``ValueError`` naming ``name`` and the
+    value if it is not finite or beyond the int32's range."""
     if not math.isfinite(value):
         raise ValueError(f"{name} = {value!r} cannot be sent")
-    out = round(value * scale)
-    if not _I32[0] <= out <= _I32[1]:
-        raise ValueError(f"{name} = {value!r} is out of the wire's range")
+    scaled = value * MICRO
+    if not _I32[0] - 0.5 < scaled < _I32[1] + 0.5:  # also catches an infinite product
+        raise ValueError(f"{name} = {value!r} is out of the wire's range (±{WIRE_MAX})")
+    return round(scaled)
+
+
+def _turn(angle: float) -> int:
+    out = _fixed(angle, "angle")
+    if out <= 0:
+        raise ValueError(
+            f"angle = {angle!r} degrees is below the wire's resolution ({WIRE_MIN_TURN:g}°)"
+        )
     return out
+
+
+def fit_to_wire(limits: RobotLimits) -> RobotLimits:
+    """``limits`` narrowed to what this message set's encoding carries: speeds and
+    turns at most :data:`WIRE_MAX`, turns at least :data:`WIRE_MIN_TURN`."""
+    return limits.model_copy(
+        update={
+            "max_speed": min(limits.max_speed, WIRE_MAX),
+            "max_angular": min(limits.max_angular, WIRE_MAX),
+            "max_turn": min(limits.max_turn, WIRE_MAX),
+            "min_turn": max(limits.min_turn, WIRE_MIN_TURN),
+        }
+    )
 
 
 def _range_mm(value: float) -> int:
@@ -238,6 +273,7 @@ _POSE = struct.Struct(">iii")
 _AGE = struct.Struct(">H")
 _PAIR = struct.Struct(">HH")
 _U8 = struct.Struct(">B")
+_HELLO = struct.Struct(">BI")
 _SPEED = struct.Struct(">i")
 _VELOCITY = struct.Struct(">ii")
 _WELCOME = struct.Struct(">BBBB")
@@ -266,11 +302,7 @@ _TYPE_READ = {t: r for r, t in _READ_TYPE.items()}
 
 
 def _pose(pose: Pose) -> tuple[int, int, int]:
-    return (
-        _fixed(pose.x, 1e6, "x"),
-        _fixed(pose.y, 1e6, "y"),
-        _fixed(pose.heading, 1e6, "heading"),
-    )
+    return (_fixed(pose.x, "x"), _fixed(pose.y, "y"), _fixed(pose.heading, "heading"))
 
 
 def _unpose(x: int, y: int, heading: int) -> Pose:
@@ -281,15 +313,13 @@ def _encode_command(command: Command) -> bytes:
     name = command.name
     if name in (CommandName.GO_FRWD, CommandName.GO_BKWD):
         assert command.speed is not None
-        return _SPEED.pack(_fixed(command.speed, 1e6, "speed"))
+        return _SPEED.pack(_fixed(command.speed, "speed"))
     if name in (CommandName.TURN_LEFT, CommandName.TURN_RIGHT):
         assert command.angle is not None
-        return _SPEED.pack(_fixed(command.angle, 1e6, "angle"))
+        return _SPEED.pack(_turn(command.angle))
     if name is CommandName.VELOCITY:
         assert command.linear is not None and command.angular is not None
-        return _VELOCITY.pack(
-            _fixed(command.linear, 1e6, "linear"), _fixed(command.angular, 1e6, "angular")
-        )
+        return _VELOCITY.pack(_fixed(command.linear, "linear"), _fixed(command.angular, "angular"))
     return b""
 
 
@@ -316,11 +346,21 @@ class LabmateMessages:
     """The message set of ``docs/protocol.md``, version :data:`VERSION`."""
 
     def encode(self, message: Message) -> tuple[int, bytes]:
-        """``(type, payload)`` for ``message``.  Raises ``ValueError`` for a value the
-        wire cannot carry (NaN, a range below zero, a pose beyond +-2 km)."""
+        """``(type, payload)`` for ``message``.  Raises ``ValueError`` naming the field
+        and the value for a value the wire cannot carry (NaN, a range below zero, a
+        pose beyond +-2 km, a speed beyond :data:`WIRE_MAX`, a turn finer than
+        :data:`WIRE_MIN_TURN`), never ``OverflowError`` or ``struct.error``."""
+        try:
+            return self._encode(message)
+        except struct.error as exc:  # a count or a code beyond its field
+            raise ValueError(f"{type(message).__name__}: a field out of range ({exc})") from exc
+
+    def _encode(self, message: Message) -> tuple[int, bytes]:
         match message:
-            case Hello(version):
-                return MessageType.HELLO, _U8.pack(version)
+            case Hello(version, session):
+                if not 0 <= session < 2**32:
+                    raise ValueError(f"session = {session!r} is not a uint32")
+                return MessageType.HELLO, _HELLO.pack(version, session)
             case Ping():
                 return MessageType.PING, b""
             case Execute(command):
@@ -335,8 +375,8 @@ class LabmateMessages:
                 return MessageType.STATUS, _STATUS.pack(
                     _age_ms(age),
                     *_pose(pose),
-                    _fixed(linear, 1e6, "linear"),
-                    _fixed(angular, 1e6, "angular"),
+                    _fixed(linear, "linear"),
+                    _fixed(angular, "angular"),
                     _MOTIONS.index(motion),
                 )
             case Sonars(age, pose, ranges, ages):
@@ -384,7 +424,7 @@ class LabmateMessages:
             return Read(_TYPE_READ[kind])
         match kind:
             case MessageType.HELLO:
-                return Hello(*_U8.unpack(payload))
+                return Hello(*_HELLO.unpack(payload))
             case MessageType.PING:
                 _expect_empty(payload)
                 return Ping()
