@@ -27,6 +27,7 @@ import pytest
 from commanding_sensors import Command, Motion, Pose, RecordingRobot
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import SerialRobot
+from commanding_sensors.serial.emulator import ROBOTS as FACTORIES
 from commanding_sensors.serial.emulator import (
     Serving,
     back_to_start,
@@ -34,7 +35,6 @@ from commanding_sensors.serial.emulator import (
     parse_args,
     serve,
 )
-from commanding_sensors.serial.emulator import ROBOTS as FACTORIES
 from commanding_sensors.serial.link import open_link
 from commanding_sensors.serial.messages import Execute, Hello, Read, Reading, Status, Welcome
 from commanding_sensors.sim import SimulatedRobot

@@ -86,9 +86,10 @@ class EmulatorStats:
     last: a new driver, not one coming back)."""
 
 
-_Job = tuple[int, Message, bool, Ticket | None]
+_Job = tuple[int, Message, bool, Ticket | None, int]
 """A request to carry out: its sequence number, message, whether it opens a new
-session (a ``HELLO``) and, for a command, its ticket for the session's memory."""
+session (a ``HELLO``), for a command its ticket for the session's memory, and the
+session generation it came in (:attr:`~.session.Deduplicator.generation`)."""
 
 
 class Emulator:
@@ -174,15 +175,14 @@ class Emulator:
                 if decision.reply is not None:  # else: in progress, its reply will come
                     self._send(decision.reply)
                 return
+        job = (seq, message, new_session, ticket, self.sessions.generation)
         if isinstance(message, Execute):
             if message.command.name is CommandName.STOP:
-                task = asyncio.get_running_loop().create_task(
-                    self._handle((seq, message, False, ticket))
-                )
+                task = asyncio.get_running_loop().create_task(self._handle(job))
                 self._stops.add(task)
                 task.add_done_callback(self._stops.discard)
                 return
-        self._queue.put_nowait((seq, message, new_session, ticket))
+        self._queue.put_nowait(job)
 
     # ---- carrying out ------------------------------------------------------------
 
@@ -216,7 +216,7 @@ class Emulator:
                 log.exception("emulator: the robot did not stop at the end")
 
     async def _handle(self, job: _Job) -> None:
-        seq, message, new_session, ticket = job
+        seq, message, new_session, ticket, generation = job
         try:
             reply = await self._carry_out(message, new_session)
         except RobotError as exc:
@@ -224,6 +224,12 @@ class Emulator:
         except Exception as exc:  # a bug behind the robot must not end the emulator
             log.exception("emulator: %s failed", message)
             reply = Error(ErrorCode.ROBOT_ERROR, f"{type(exc).__name__}: {exc}")
+        if generation != self.sessions.generation:
+            # A request of a session that has ended (a sonar read or a STOP carried out
+            # beside the new HELLO): its driver is gone, and the new one must not take
+            # the reply for its own request of the same number.
+            log.debug("emulator: seq %d of an ended session: no reply", seq)
+            return
         frame = self._reply(seq, reply)
         if ticket is not None:
             self.sessions.answered(ticket, frame)

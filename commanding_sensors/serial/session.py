@@ -133,6 +133,13 @@ class Deduplicator:
         self._memory: dict[int, bytes | None] = {}
 
     @property
+    def generation(self) -> int:
+        """How many sessions have been opened: a reply to a request of an older one
+        is not sent (its driver is gone, and a new one must not take it for the
+        answer to its own request of the same number)."""
+        return self._generation
+
+    @property
     def remembered(self) -> int:
         """Commands remembered (at most about :attr:`window`)."""
         return len(self._memory)
