@@ -11,6 +11,12 @@ their bytes x 10 bits (8N1) / baud.  The *share* is software / wire time.
 
 Target (issue 6): under 10 % of the wire time at 9600 baud, under 50 % at 115200.
 
+Memory (issue 9): a long-lived session, the driver and the emulator serving the
+simulator as ``python -m commanding_sensors.emulator`` does, mostly reads with a
+command now and then; the resident set's growth after warm-up, in bytes per 1,000
+requests.  Target: flat (a few hundred bytes per 1,000 requests is the allocator's
+noise, not a leak; the 286 MB of issue 9 was 900,000 bytes per 1,000).
+
     python -m benchmarks.serial
 """
 
@@ -19,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import json
+import resource
 import statistics
 import time
 from collections.abc import Awaitable, Callable
@@ -27,13 +34,16 @@ from typing import Any
 from commanding_sensors import Command, RecordingRobot
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import BITS_PER_BYTE, SerialRobot
-from commanding_sensors.serial.emulator import serve
+from commanding_sensors.serial.emulator import ROBOTS, parse_args, serve
 from commanding_sensors.serial.messages import Ack, Execute, Read, Reading, Sonars
+from commanding_sensors.sim import SimulatedRobot
 
 BAUDS = (9600, 115200)
 TARGETS = {9600: 0.10, 115200: 0.50}
 WARMUP = 50
 ROUNDS = {"motion": 1000, "sonar": 500}
+MEMORY_WARMUP = 5000
+MEMORY_ROUNDS = 40_000
 
 
 def frame_bytes(*messages: Any) -> int:
@@ -68,6 +78,47 @@ def summary(samples: list[float], wire_bytes: int) -> dict[str, Any]:
     return out
 
 
+def resident_bytes() -> int:
+    """This process's resident set now (Linux ``/proc``), else its peak."""
+    try:
+        with open("/proc/self/statm") as statm:
+            return int(statm.read().split()[1]) * resource.getpagesize()
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+async def memory(rounds: int = MEMORY_ROUNDS) -> dict[str, Any]:
+    """Resident-set growth of a driver + emulator session over ``rounds`` requests."""
+    serving = ROBOTS["sim"](parse_args([]))
+    robot = serving.robot
+    assert isinstance(robot, SimulatedRobot)
+
+    async def session(count: int, driver: SerialRobot) -> None:
+        for i in range(count):
+            if i % 100 == 0:
+                await driver.execute(Command.turn_left(1.0 + i % 7))
+            await (driver.read_bumpers() if i % 2 else driver.read_state())
+
+    async with robot:
+        async with serve(robot, watchdog=None, on_session=serving.on_session) as served:
+            async with SerialRobot(served.path, keepalive=None) as driver:
+                await session(MEMORY_WARMUP, driver)
+                gc.collect()
+                before = resident_bytes()
+                await session(rounds, driver)
+                gc.collect()
+                grown = resident_bytes() - before
+                requests = served.emulator.stats.requests
+                remembered = served.emulator.sessions.remembered
+    return {
+        "requests": requests,
+        "rss_mb": round(before / 1e6, 1),
+        "rss_growth_bytes": grown,
+        "bytes_per_1000_requests": round(grown * 1000 / rounds),
+        "commands_remembered": remembered,
+    }
+
+
 async def main() -> dict[str, Any]:
     robot = RecordingRobot(keep=False)
     async with serve(robot, watchdog=None) as served:
@@ -94,6 +145,7 @@ async def main() -> dict[str, Any]:
         for kind in ("motion", "sonar")
         for baud, share in TARGETS.items()
     )
+    result["memory"] = await memory()
     return result
 
 

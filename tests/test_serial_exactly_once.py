@@ -208,3 +208,49 @@ def test_a_flood_of_garbage_costs_a_few_warnings(caplog):
     warnings = [r for r in caplog.records if r.levelno >= logging.WARNING]
     assert len(warnings) == 5 + 4  # 1, 10, 100, 1000, 10000; 1, 10, 100, 1000
     assert "(checksum_errors: 10000 so far)" in warnings[4].getMessage()
+
+
+# ---- bounded memory ---------------------------------------------------------------
+
+
+def test_a_long_session_runs_in_bounded_memory():
+    """Issue 9, attack 9: a driver and the emulator serving the simulator as the
+    command line does (bounded telemetry), many reads and a few commands: after
+    warm-up, what is allocated and kept does not grow with the requests."""
+    import gc
+    import tracemalloc
+
+    from test_emulator import simulator
+
+    serving, robot = simulator("--experiment", "experiment1")
+
+    async def session(rounds: int, driver: SerialRobot) -> None:
+        for i in range(rounds):
+            if i % 50 == 0:
+                await driver.execute(Command.turn_left(1.0 + i % 7))
+            await (driver.read_bumpers() if i % 2 else driver.read_state())
+
+    async def long_session() -> tuple[int, int]:
+        async with (
+            robot,
+            serve(robot, on_session=serving.on_session) as served,
+            SerialRobot(served.path, keepalive=None, **FAST) as driver,
+        ):
+            # Traced from the start: what the warm-up allocated and the session later
+            # frees (the telemetry's oldest records) must be seen being freed.
+            tracemalloc.start()
+            try:
+                await session(2000, driver)  # warm-up: the telemetry fills up to its limit
+                gc.collect()
+                before = tracemalloc.get_traced_memory()[0]
+                await session(8000, driver)
+                gc.collect()
+                grown = tracemalloc.get_traced_memory()[0] - before
+            finally:
+                tracemalloc.stop()
+            assert served.emulator.sessions.remembered <= 8000 // 50
+            return grown, served.emulator.stats.requests
+
+    grown, requests = asyncio.run(asyncio.wait_for(long_session(), 120))
+    assert requests > 10_000
+    assert grown < 100_000, f"{grown} bytes more after 8,000 requests"
