@@ -149,6 +149,7 @@ def test_ranges_and_ages_saturate():
         (0xA0, bytes(22) + b"\x09", False),  # motion 9 does not exist
         (0xA3, b"\x00\x00\x09\x00", False),  # 9 bumpers need 2 bytes
         (0xFF, b"\x63", False),  # error code 99 does not exist
+        (0x01, b"\x01", False),  # a version 1 HELLO: no session id
     ],
 )
 def test_bad_payloads_are_malformed_not_raised(type_, payload, unknown):
