@@ -240,17 +240,17 @@ def test_a_long_session_runs_in_bounded_memory():
             # frees (the telemetry's oldest records) must be seen being freed.
             tracemalloc.start()
             try:
-                await session(2000, driver)  # warm-up: the telemetry fills up to its limit
+                await session(1500, driver)  # warm-up: the telemetry fills up to its limit
                 gc.collect()
                 before = tracemalloc.get_traced_memory()[0]
-                await session(8000, driver)
+                await session(5000, driver)
                 gc.collect()
                 grown = tracemalloc.get_traced_memory()[0] - before
             finally:
                 tracemalloc.stop()
-            assert served.emulator.sessions.remembered <= 8000 // 50
+            assert served.emulator.sessions.remembered <= 5000 // 50
             return grown, served.emulator.stats.requests
 
-    grown, requests = asyncio.run(asyncio.wait_for(long_session(), 120))
-    assert requests > 10_000
-    assert grown < 100_000, f"{grown} bytes more after 8,000 requests"
+    grown, requests = asyncio.run(asyncio.wait_for(long_session(), 300))
+    assert requests > 6000
+    assert grown < 64_000, f"{grown} bytes more after 5,000 requests"

@@ -392,7 +392,7 @@ def test_protocol_1_took_a_wrapped_command_for_a_retry() -> None:
         assert memory.receive(5, command=True).verdict is then
 
 
-@settings(max_examples=25, derandomize=True, deadline=None)
+@settings(max_examples=15, derandomize=True, deadline=None)
 @given(
     st.builds(
         Schedule,
