@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_serial import FAST, eventually, real_time
-from test_serial_faults import DRIVER, LoggingRobot, check_truthful
+from test_serial_faults import DRIVER, LoggingRobot, check_truthful, execute
 
 from commanding_sensors import Command, CommandOutOfLimits, RecordingRobot, RobotError, Server
 from commanding_sensors.robot import RobotLimits
@@ -82,15 +82,9 @@ async def soak(steps: list[tuple[Faults, int]], seed: int) -> None:
                 group.create_task(reads(stop))
                 for _ in range(commands):
                     count += 1
-                    command = Command.turn_left(round(0.01 * count, 2))
-                    async with asyncio.timeout(10):
-                        await driver.wait_for(LinkState.UP)
-                    try:
-                        await driver.execute(command)
-                    except RobotError:
-                        failed.append(command)
-                    else:
-                        accepted.append(command)
+                    await execute(
+                        driver, Command.turn_left(round(0.01 * count, 2)), accepted, failed
+                    )
                 stop.set()
         relay.faults = Faults()
         relay.restore()

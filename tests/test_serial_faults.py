@@ -52,19 +52,25 @@ def check_truthful(robot: LoggingRobot, accepted: list[Command], failed: list[Co
             assert after and after[0] == "stop", f"{command} failed, ran, and was not stopped"
 
 
+async def execute(
+    driver: SerialRobot, command: Command, accepted: list[Command], failed: list[Command]
+) -> None:
+    """Once the link is up, execute ``command``; file it as accepted or failed."""
+    async with asyncio.timeout(10):
+        await driver.wait_for(LinkState.UP)
+    try:
+        await driver.execute(command)
+    except RobotError:
+        failed.append(command)
+    else:
+        accepted.append(command)
+
+
 async def run_commands(driver: SerialRobot, count: int) -> tuple[list[Command], list[Command]]:
     accepted: list[Command] = []
     failed: list[Command] = []
     for i in range(count):
-        async with asyncio.timeout(10):
-            await driver.wait_for(LinkState.UP)
-        command = Command.go_forward(round(0.001 * (i + 1), 3))
-        try:
-            await driver.execute(command)
-        except RobotError:
-            failed.append(command)
-        else:
-            accepted.append(command)
+        await execute(driver, Command.go_forward(round(0.001 * (i + 1), 3)), accepted, failed)
         if i % 5 == 4:
             try:
                 await driver.read_state()
