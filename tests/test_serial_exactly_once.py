@@ -16,7 +16,7 @@ import logging
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_serial import FAST, eventually, real_time
+from test_serial import FAST, Held, eventually, real_time
 from test_serial_faults import DRIVER, LoggingRobot, check_truthful, execute
 
 from commanding_sensors import Command, CommandOutOfLimits, RecordingRobot, RobotError, Server
@@ -55,6 +55,24 @@ async def test_a_retry_across_a_reconnection_is_not_executed_again():
     assert isinstance(outcomes[1], RobotError), "an unacknowledged turn was reported accepted"
     assert robot.log.count(turn) <= 1
     check_truthful(robot, [Command.go_forward(0.1)], [turn])
+
+
+@real_time
+async def test_a_link_lost_mid_request_fails_the_request_at_once():
+    """The port goes away while a command is being carried out: the call raises
+    at once, from the link loss, without waiting for its attempts to run out."""
+    robot = Held()
+    driver = SerialRobot("unset", **FAST | {"retries": 1000})
+    async with serve(robot) as served:
+        driver.url = served.path
+        await driver.__aenter__()
+        going = asyncio.ensure_future(driver.execute(Command.go_forward(0.3)))
+        await eventually(lambda: robot.executing)
+    # Leaving the block closed the emulator's pty: the driver's port failed.
+    with pytest.raises(RobotError, match="link lost before a reply"):
+        await going
+    assert driver.link is not LinkState.UP
+    await driver.aclose()
 
 
 async def soak(steps: list[tuple[Faults, int]], seed: int) -> None:
