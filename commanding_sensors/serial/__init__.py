@@ -3,9 +3,11 @@ codec for it, an asyncio driver, an emulator on a pseudo-terminal and a
 fault-injecting relay.
 
 Layers, each usable alone: :mod:`.framing` (bytes and frames), :mod:`.messages`
-(what frames mean), :mod:`.codec` (both together, still without I/O), then the
-asyncio shells: :mod:`.driver` (:class:`SerialRobot`), :mod:`.emulator`
-(:func:`serve`), :mod:`.relay` (:class:`FaultyRelay`), over :mod:`.link`.
+(what frames mean), :mod:`.codec` (both together, still without I/O),
+:mod:`.session` (sessions and sequence numbers: what makes a command run exactly
+once, still without I/O), then the asyncio shells: :mod:`.driver`
+(:class:`SerialRobot`), :mod:`.emulator` (:func:`serve`), :mod:`.relay`
+(:class:`FaultyRelay`), over :mod:`.link`.
 """
 
 from .codec import Codec, Malformed, Received
@@ -15,10 +17,12 @@ from .framing import Frame, FrameDecoder, FramingStats, crc16, encode_frame
 from .link import PseudoTerminal
 from .messages import LABMATE, LabmateMessages, MessageSet, ProtocolError
 from .relay import Faults, FaultyRelay
+from .session import Deduplicator, Numbering
 
 __all__ = [
     "LABMATE",
     "Codec",
+    "Deduplicator",
     "Emulator",
     "Faults",
     "FaultyRelay",
@@ -30,6 +34,7 @@ __all__ = [
     "LinkStats",
     "Malformed",
     "MessageSet",
+    "Numbering",
     "ProtocolError",
     "PseudoTerminal",
     "Received",
