@@ -316,7 +316,7 @@ async def test_a_loop_port_opens_but_finds_no_robot():
         115200,
         timeout=0.05,
         retries=1,
-        connect_timeout=0.5,
+        connect_timeout=2.0,  # a hang guard: the echoes come long before
         on_link=states.append,
     )
     entering = asyncio.ensure_future(driver.__aenter__())
