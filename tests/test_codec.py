@@ -149,6 +149,7 @@ def test_ranges_and_ages_saturate():
         (0xA0, bytes(22) + b"\x09", False),  # motion 9 does not exist
         (0xA3, b"\x00\x00\x09\x00", False),  # 9 bumpers need 2 bytes
         (0xFF, b"\x63", False),  # error code 99 does not exist
+        (0x01, b"\x01", False),  # a version 1 HELLO: no session id
     ],
 )
 def test_bad_payloads_are_malformed_not_raised(type_, payload, unknown):
@@ -166,7 +167,7 @@ def test_every_worked_example_in_the_protocol_doc_is_a_good_frame():
 
     doc = Path(__file__).parent.parent / "docs" / "protocol.md"
     lines = [ln.strip() for ln in doc.read_text().splitlines() if ln.startswith("    aa 55")]
-    assert len(lines) == 20
+    assert len(lines) == 21
     for line in lines:
         codec = Codec()
         wire = bytes.fromhex(line)
