@@ -1,0 +1,268 @@
+"""What a client holds of the server: its connection, locks, holds, emergency
+exits and subscriptions.
+
+Each handle talks to the server through :class:`ServerPort`, a narrow interface
+the server implements (and nothing else of it), over the core's plain state
+(:mod:`commanding_sensors.arbitration`), so this module imports neither the
+server nor asyncio's tasks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections import deque
+from collections.abc import Awaitable
+from typing import TYPE_CHECKING, Protocol
+
+from .arbitration import ClientEntry, ExitEntry, LockEntry, valid_priority
+from .commands import Command, Verdict
+from .robot import RobotState
+
+if TYPE_CHECKING:
+    from .server import Decision, ServerRecord
+
+__all__ = ["Client", "EmergencyExit", "Hold", "Lock", "ServerPort", "Subscription"]
+
+
+class ServerPort(Protocol):
+    """The server as its handles see it."""
+
+    def submit_for(
+        self, client: Client, command: Command, priority: int | None
+    ) -> asyncio.Future[Verdict]: ...
+
+    def disconnect_client(self, client: Client) -> None: ...
+
+    def release_lock(self, lock: Lock) -> None: ...
+
+    def release_hold(self) -> None: ...
+
+    def trigger_exit(self, exit: EmergencyExit, reason: str) -> Awaitable[None]: ...
+
+    def release_exit(self, exit: EmergencyExit) -> None: ...
+
+    def unsubscribe(self, subscription: Subscription) -> None: ...
+
+    @property
+    def state(self) -> RobotState | None: ...
+
+    @property
+    def history(self) -> tuple[Decision, ...]: ...
+
+
+class Client:
+    """A connection to the server, made by ``Server.connect``.
+
+    ``priority`` is the default priority of its commands (changeable at run time by
+    ``Server.set_priority``); ``id`` is its number, as the paper's logs print it.
+    """
+
+    __slots__ = ("_entry", "server")
+
+    def __init__(self, server: ServerPort, entry: ClientEntry) -> None:
+        self.server = server
+        self._entry = entry
+
+    @property
+    def name(self) -> str:
+        return self._entry.name
+
+    @property
+    def id(self) -> int:
+        return self._entry.id
+
+    @property
+    def priority(self) -> int:
+        return self._entry.priority
+
+    @priority.setter
+    def priority(self, priority: int) -> None:
+        self._entry.priority = valid_priority(priority)
+
+    @property
+    def connected(self) -> bool:
+        return self._entry.connected
+
+    @property
+    def accepted(self) -> int:
+        """How many of its commands were accepted."""
+        return self._entry.accepted
+
+    @property
+    def rejected(self) -> int:
+        """How many of its commands lost their decision."""
+        return self._entry.rejected
+
+    def __repr__(self) -> str:
+        return f"Client({self.name!r}, id={self.id}, priority={self.priority})"
+
+    def submit_nowait(
+        self, command: Command, *, priority: int | None = None
+    ) -> asyncio.Future[Verdict]:
+        """Submit ``command`` and return at once a future of its verdict.  Cancelling
+        the future before its decision withdraws the command."""
+        return self.server.submit_for(self, command, priority)
+
+    async def submit(self, command: Command, *, priority: int | None = None) -> Verdict:
+        """Submit ``command`` (at this client's priority unless ``priority`` is given)
+        and wait for its verdict.  Cancelled before its decision (a timeout, say), the
+        command is withdrawn and never executed."""
+        return await self.server.submit_for(self, command, priority)
+
+    def disconnect(self) -> None:
+        """Leave the server; pending commands of this client are refused."""
+        self.server.disconnect_client(self)
+
+    @property
+    def state(self) -> RobotState | None:
+        """The robot's last known state (the server's, read-only)."""
+        return self.server.state
+
+    @property
+    def history(self) -> tuple[Decision, ...]:
+        return self.server.history
+
+
+class Lock:
+    """While engaged, refuses every command of lower priority than ``priority``."""
+
+    __slots__ = ("_entry", "server")
+
+    def __init__(self, server: ServerPort, entry: LockEntry) -> None:
+        self.server = server
+        self._entry = entry
+
+    @property
+    def priority(self) -> int:
+        return self._entry.priority
+
+    @property
+    def owner(self) -> str:
+        return self._entry.owner
+
+    @property
+    def engaged(self) -> bool:
+        return self._entry.engaged
+
+    def release(self) -> None:
+        self.server.release_lock(self)
+
+    def __enter__(self) -> Lock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+class Hold:
+    """Asks the arbiter to wait before deciding (see ``Server.hold``)."""
+
+    __slots__ = ("_open", "_server")
+
+    def __init__(self, server: ServerPort) -> None:
+        self._server = server
+        self._open = True
+
+    def release(self) -> None:
+        if self._open:
+            self._open = False
+            self._server.release_hold()
+
+    def __enter__(self) -> Hold:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+class EmergencyExit:
+    """An emergency exit: it bypasses the server's decisions and stops the robot
+    directly.
+
+    :meth:`trigger` calls the robot's ``stop`` at once, whatever the arbiter is
+    doing.  The only thing it does first is raise the emergency flag (a counter: no
+    motion command is executed while any exit is triggered, so none can slip in
+    while the stop is on its way).  Only after the stop does it refuse the pending
+    motion commands, log and announce, so its latency does not depend on how many
+    commands are pending, who subscribes or the log level.  :meth:`release` lets
+    motion resume.
+    """
+
+    __slots__ = ("_entry", "server")
+
+    def __init__(self, server: ServerPort, entry: ExitEntry) -> None:
+        self.server = server
+        self._entry = entry
+
+    @property
+    def name(self) -> str:
+        return self._entry.name
+
+    @property
+    def triggered(self) -> bool:
+        return self._entry.triggered
+
+    @property
+    def reason(self) -> str:
+        """The reason given at the last trigger."""
+        return self._entry.reason
+
+    @property
+    def count(self) -> int:
+        """How many times it was triggered."""
+        return self._entry.count
+
+    async def trigger(self, reason: str = "") -> None:
+        """Stop the robot now.
+
+        A stop that raises or does not answer within ``stop_timeout`` is logged and
+        announced (a ``stop-failed`` notice), and then raises ``RobotError``; the
+        exit stays triggered either way, and pending motion is refused."""
+        await self.server.trigger_exit(self, reason)
+
+    def release(self) -> None:
+        self.server.release_exit(self)
+
+
+class Subscription:
+    """An async iterator over the server's records (``ServerRecord``).
+
+    It never slows the server: when it falls more than ``subscriber_queue`` records
+    behind, the oldest are dropped and counted in ``dropped``.  It ends when the
+    server stops or when :meth:`close` is called.
+    """
+
+    def __init__(self, server: ServerPort, size: int) -> None:
+        self._server = server
+        self._queue: deque[ServerRecord | None] = deque()
+        self._size = size
+        self._ready = asyncio.Event()
+        self.dropped = 0
+        self.closed = False
+
+    def push(self, record: ServerRecord | None) -> None:
+        """Called by the server for each record (``None``: the end)."""
+        if len(self._queue) >= self._size:
+            self._queue.popleft()
+            self.dropped += 1
+        self._queue.append(record)
+        self._ready.set()
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._server.unsubscribe(self)
+            self.push(None)
+
+    def __aiter__(self) -> Subscription:
+        return self
+
+    async def __anext__(self) -> ServerRecord:
+        while not self._queue:
+            self._ready.clear()
+            await self._ready.wait()
+        record = self._queue.popleft()
+        if record is None:
+            self.closed = True
+            raise StopAsyncIteration
+        return record
