@@ -15,9 +15,16 @@ its smallest turn) is checked at ``submit`` against its
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Annotated, Literal, Self
+from typing import Annotated, Any, Literal, Self
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidatorFunctionWrapHandler,
+    WrapValidator,
+    model_validator,
+)
 
 PRIORITY_HIGHEST = 1
 PRIORITY_LOWEST = 10
@@ -132,6 +139,16 @@ class Command(BaseModel):
         return f"{self.name}({', '.join(params)})" if params else str(self.name)
 
 
+def _keep_command(value: Any, handler: ValidatorFunctionWrapHandler) -> Any:
+    """A :class:`Command` instance was validated when it was made: keep it as it is
+    (pydantic would run its checks again for every verdict); validate anything else."""
+    return value if type(value) is Command else handler(value)
+
+
+CommandField = Annotated[Command, WrapValidator(_keep_command)]
+"""A command inside another record (submission, verdict)."""
+
+
 class Outcome(StrEnum):
     """What became of a submitted command.  Every command gets exactly one."""
 
@@ -158,7 +175,7 @@ class Submission(BaseModel):
     client: str
     client_id: int
     priority: Priority
-    command: Command
+    command: CommandField
 
 
 class Verdict(BaseModel):
@@ -179,7 +196,7 @@ class Verdict(BaseModel):
     client: str
     client_id: int
     priority: Priority
-    command: Command
+    command: CommandField
     outcome: Outcome
     executed: Submission | None = None
     decision: int | None = None
