@@ -582,6 +582,7 @@ class Server:
             if not isinstance(error, Exception):
                 raise
             logger.exception("a decision failed; its commands were answered, the server goes on")
+            await self._robot_stop("a decision failed")  # whatever it left running
 
     async def _execute(self, winner: Pending) -> tuple[Outcome, str]:
         epoch = self._core.emergency_epoch
