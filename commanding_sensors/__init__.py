@@ -28,6 +28,7 @@ from .clients import (
 )
 from .commands import Command, CommandName, Outcome, Priority, Submission, Verdict
 from .decision import Choice, decide
+from .frames import Frame, Reactor
 from .robot import (
     BumperState,
     CommandOutOfLimits,
@@ -41,7 +42,7 @@ from .robot import (
     SonarScan,
     sonar_angles,
 )
-from .sensing import Frame, HubConfig, Reactor, SensorHub
+from .sensing import HubConfig, SensorHub
 from .sensors import (
     CommandingSensor,
     ConfigError,

@@ -34,9 +34,10 @@ from pydantic import BaseModel
 from . import clock
 from .commands import Outcome, Verdict
 from .figures import FiguresUnavailable, plot_trace
+from .frames import Reactor
 from .live import LiveView, open_live_view
 from .robot import Pose, Robot, RobotError
-from .sensing import Reactor, SensorHub
+from .sensing import SensorHub
 from .server import Server, ServerRecord, Subscription
 from .sim import SimConfig, SimulatedRobot, World, WorldError
 from .sim.sensors import SonarConfig

@@ -51,69 +51,20 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections.abc import Awaitable, Callable
-from typing import Annotated, Protocol, TypeVar
+from typing import Annotated, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from .commands import Command
-from .robot import BumperState, InfraredScan, Motion, Robot, RobotState, SonarScan
+from .frames import Frame, Reactor
+from .robot import BumperState, Motion, Robot, RobotState
 from .server import Client, Hold, Lock, Server
 
 logger = logging.getLogger("commanding_sensors.sensing")
 
-__all__ = ["Attached", "Frame", "HubConfig", "Reactor", "Readings", "SensorHub"]
+__all__ = ["Attached", "HubConfig", "Readings", "SensorHub"]
 
 BUMPERS_EXIT = "bumpers"
 T = TypeVar("T")
-
-
-class Frame:
-    """One reading of every sensor, as the sensing task published it.
-
-    ``seq`` counts frames from 1; ``time`` is when the frame was made.  A reading
-    that failed is ``None`` and ``errors`` says why (``{"sonar": "..."}``).
-    Plain slots, not pydantic: this is the hot path.
-    """
-
-    __slots__ = ("bumpers", "errors", "infrared", "seq", "sonar", "state", "time")
-
-    def __init__(
-        self,
-        seq: int,
-        time: float,
-        sonar: SonarScan | None,
-        infrared: InfraredScan | None,
-        bumpers: BumperState | None,
-        state: RobotState | None,
-        errors: dict[str, str] | None = None,
-    ) -> None:
-        self.seq = seq
-        self.time = time
-        self.sonar = sonar
-        self.infrared = infrared
-        self.bumpers = bumpers
-        self.state = state
-        self.errors = errors or {}
-
-    @property
-    def motion(self) -> Motion | None:
-        return self.state.motion if self.state is not None else None
-
-    def __repr__(self) -> str:
-        return f"Frame(seq={self.seq}, time={self.time:.3f}, motion={self.motion})"
-
-
-class Reactor(Protocol):
-    """What :meth:`SensorHub.attach` runs as a client: a name, a priority, and one
-    reaction per frame (``None``: no command this time)."""
-
-    @property
-    def name(self) -> str: ...
-
-    @property
-    def priority(self) -> int: ...
-
-    def react(self, frame: Frame) -> Command | None: ...
 
 
 class HubConfig(BaseModel):

@@ -17,9 +17,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from commanding_sensors.clients import CollisionAvoidance, GoalSeeker, Navigator, goal_in_odometry
+from commanding_sensors.frames import Reactor
 from commanding_sensors.robot import Pose
 from commanding_sensors.runner import Experiment, RunResult, main
-from commanding_sensors.sensing import Reactor
 from commanding_sensors.sim import World
 
 WORLD = Path(__file__).parent / "worlds" / "wall_between.toml"

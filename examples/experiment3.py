@@ -16,9 +16,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from commanding_sensors.clients import CollisionAvoidance, DoorFinder, Navigator
+from commanding_sensors.frames import Reactor
 from commanding_sensors.robot import Pose
 from commanding_sensors.runner import Experiment, RunResult, main
-from commanding_sensors.sensing import Reactor
 from commanding_sensors.sensors import ReactionConfig
 from commanding_sensors.sim import World
 

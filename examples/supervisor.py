@@ -33,7 +33,8 @@ from commanding_sensors.clients import (
     Phase,
     Supervisor,
 )
-from commanding_sensors.sensing import Frame, Reactor, SensorHub
+from commanding_sensors.frames import Frame, Reactor
+from commanding_sensors.sensing import SensorHub
 from commanding_sensors.sensors import ReactionConfig
 from commanding_sensors.server import Subscription
 

@@ -25,7 +25,8 @@ from commanding_sensors.clients import (
     goal_in_odometry,
     steer,
 )
-from commanding_sensors.sensing import Reactor, SensorHub
+from commanding_sensors.frames import Reactor
+from commanding_sensors.sensing import SensorHub
 from commanding_sensors.sensors import ReactionConfig
 
 WORLDS = Path(__file__).parent.parent / "examples" / "worlds"

@@ -23,7 +23,8 @@ from commanding_sensors import (
     clock,
 )
 from commanding_sensors.clients import CollisionAvoidance, DecisionTable, Navigator
-from commanding_sensors.sensing import Frame, SensorHub
+from commanding_sensors.frames import Frame
+from commanding_sensors.sensing import SensorHub
 from commanding_sensors.sensors import (
     CommandingSensor,
     ConfigError,

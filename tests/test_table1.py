@@ -12,7 +12,7 @@ import pytest
 
 from commanding_sensors import Command, Motion, SimulatedRobot, World, clock
 from commanding_sensors.clients import AvoidanceConfig, CollisionAvoidance, DecisionTable
-from commanding_sensors.sensing import Frame
+from commanding_sensors.frames import Frame
 
 # NOTES.md, Table 1, as printed there: (d_left, d_right, d_frwd, d_bkwd) -> (forward, backward)
 TABLE_1 = [

@@ -36,8 +36,8 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ..commands import Command
+from ..frames import Frame
 from ..robot import Motion
-from ..sensing import Frame
 from ..sensors import ConfigError, Distances, ReactionConfig, ReactionSensors, SensorFailed
 from ..sensors.errors import explain, read_toml
 

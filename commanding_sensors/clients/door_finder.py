@@ -36,8 +36,8 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..commands import Command
+from ..frames import Frame
 from ..robot import SONAR_COUNT, Motion, Pose, SonarScan, sonar_angles
-from ..sensing import Frame
 from ..sensors.sonar import RING_RADIUS
 
 __all__ = ["PRIORITY", "Door", "DoorFinder", "DoorFinderConfig", "GapDetector"]

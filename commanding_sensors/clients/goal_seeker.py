@@ -21,8 +21,8 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..commands import Command
+from ..frames import Frame
 from ..robot import Motion, Pose
-from ..sensing import Frame
 
 __all__ = ["PRIORITY", "GoalSeeker", "SeekerConfig", "goal_in_odometry", "steer"]
 

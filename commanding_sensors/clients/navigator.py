@@ -10,8 +10,8 @@
 from __future__ import annotations
 
 from ..commands import Command
+from ..frames import Frame
 from ..robot import Motion
-from ..sensing import Frame
 
 __all__ = ["PRIORITY", "Navigator"]
 

@@ -18,7 +18,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from ..commands import Command
-from ..sensing import Attached, Frame, Reactor, SensorHub
+from ..frames import Frame, Reactor
+from ..sensing import Attached, SensorHub
 
 __all__ = ["PRIORITY", "Halt", "Phase", "Supervisor"]
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import Generic, TypeVar
 
 from ..commands import Command
-from ..sensing import Frame
+from ..frames import Frame
 
 __all__ = [
     "CommandingSensor",

@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-from ..sensing import Frame
+from ..frames import Frame
 
 __all__ = [
     "Classification",

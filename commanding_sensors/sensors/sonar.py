@@ -36,8 +36,8 @@ from typing import Annotated, Any, Self
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from ..frames import Frame
 from ..robot import INFRARED_COUNT, SONAR_COUNT, Pose
-from ..sensing import Frame
 from .errors import explain, read_toml
 from .logical import InputFailed, LogicalSensor, Program, confidence
 
