@@ -5,7 +5,9 @@ asyncio selector loop whose clock stands still while there is work to do and,
 when every task is waiting, jumps straight to the next timer.  ``asyncio.sleep``,
 ``asyncio.timeout``, ``asyncio.wait_for`` and ``loop.call_later`` therefore behave
 exactly as in real time, in the same order and at the same loop times, but a
-10-minute experiment takes as long as its computation.  The clock starts at 0.
+10-minute experiment takes as long as its computation.  The clock starts at 0
+(or at ``start``: any value works, ``time.time()`` included, because the clock
+jumps to the next timer's deadline exactly rather than by a computed delay).
 
 In **real** mode the program runs on asyncio's default loop.
 
@@ -31,6 +33,7 @@ can call ``clock.run(body())``.
 from __future__ import annotations
 
 import asyncio
+import math
 import selectors
 from collections.abc import Coroutine, Mapping
 from typing import Any, TypeVar
@@ -42,7 +45,7 @@ __all__ = ["VirtualEventLoop", "is_virtual", "new_event_loop", "run"]
 
 class _VirtualSelector(selectors.BaseSelector):
     """A real selector that never waits when a timer is pending: it polls, and if
-    nothing is ready it moves the virtual clock forward by the timeout instead."""
+    nothing is ready it moves the virtual clock to the earliest timer instead."""
 
     def __init__(self, loop: VirtualEventLoop) -> None:
         self._real = selectors.DefaultSelector()
@@ -61,8 +64,8 @@ class _VirtualSelector(selectors.BaseSelector):
         if timeout is None:  # no timer pending: wait for real I/O, as any loop would
             return self._real.select(None)
         events = self._real.select(0)
-        if not events and timeout > 0:
-            self._loop._advance(timeout)
+        if not events:
+            self._loop._advance_to_next_timer()
         return events
 
     def close(self) -> None:
@@ -82,8 +85,26 @@ class VirtualEventLoop(asyncio.SelectorEventLoop):
     def time(self) -> float:
         return self._virtual_now
 
-    def _advance(self, seconds: float) -> None:
-        self._virtual_now += seconds
+    def _advance_to_next_timer(self) -> None:
+        """Nothing is ready: move the clock to the earliest timer's deadline, exactly.
+
+        Adding the select timeout (asyncio computes it as ``when - now``) can land an
+        ulp short of ``when``; once the clock is past 2**24 s an ulp exceeds asyncio's
+        clock resolution, the timer never comes due and the loop spins for ever.  So
+        the clock goes to the timer's own ``when``, or one ulp past it where ``when``
+        plus the resolution rounds back to ``when`` (at 1e15 s an ulp is 1/8 s, and a
+        short sleep's deadline rounds to the present).
+        """
+        if getattr(self, "_ready", None) or getattr(self, "_stopping", False):
+            return  # the zero timeout was for work to do, not for a timer
+        scheduled: list[asyncio.TimerHandle] = getattr(self, "_scheduled", [])
+        if not scheduled:
+            return
+        now = max(self._virtual_now, scheduled[0].when())
+        resolution: float = getattr(self, "_clock_resolution", 1e-9)
+        if not scheduled[0].when() < now + resolution:  # asyncio's test for a due timer
+            now = math.nextafter(now, math.inf)
+        self._virtual_now = now
 
 
 def is_virtual(loop: asyncio.AbstractEventLoop | None = None) -> bool:

@@ -4,11 +4,18 @@ same order at the same loop times, without waiting."""
 from __future__ import annotations
 
 import asyncio
+import itertools
+import math
 import threading
+import time
+from collections.abc import Callable, Coroutine
+from typing import Any, TypeVar
 
 import pytest
 
 from commanding_sensors import clock
+
+T = TypeVar("T")
 
 
 def test_run_returns_the_result_on_a_virtual_loop_starting_at_zero() -> None:
@@ -81,3 +88,67 @@ def test_new_event_loop_picks_the_mode() -> None:
             assert clock.is_virtual(loop) is virtual
         finally:
             loop.close()
+
+
+# Past 2**24 s a float's ulp exceeds asyncio's clock resolution; at 1e15 s it is 1/8 s.
+STARTS = [0.0, 2.0**24, 2.0**40, time.time(), 1e15]
+
+
+def _run_from(start: float, main: Callable[[], Coroutine[Any, Any, T]]) -> T:
+    """``main()`` on a virtual loop starting at ``start``, in a thread so that a loop
+    that spins for ever fails the test instead of hanging the suite."""
+    results: list[T] = []
+
+    def body() -> None:
+        with asyncio.Runner(loop_factory=lambda: clock.VirtualEventLoop(start)) as runner:
+            results.append(runner.run(main()))
+
+    thread = threading.Thread(target=body, daemon=True)
+    thread.start()
+    thread.join(timeout=120.0)  # a guard against a livelock, not a timing assertion
+    assert results, f"the virtual loop starting at {start!r} did not finish"
+    return results[0]
+
+
+@pytest.mark.parametrize("start", STARTS)
+def test_short_sleeps_advance_the_clock_from_any_start(start: float) -> None:
+    async def main() -> list[float]:
+        loop = asyncio.get_running_loop()
+        times = [loop.time()]
+        for _ in range(100):
+            await asyncio.sleep(0.01)
+            times.append(loop.time())
+        return times
+
+    times = _run_from(start, main)
+    assert times[0] == start
+    # Each sleep ends no earlier than asked and at most an ulp or two later (the
+    # deadline itself is rounded to the clock's precision at this magnitude).
+    slack = 2 * math.ulp(start + 2.0)
+    for before, after in itertools.pairwise(times):
+        assert before + 0.01 - slack <= after <= before + 0.01 + slack
+        assert after > before
+
+
+@pytest.mark.parametrize("start", STARTS)
+def test_timers_fire_in_order_from_any_start(start: float) -> None:
+    async def main() -> tuple[list[str], float]:
+        loop = asyncio.get_running_loop()
+        woke: list[str] = []
+
+        async def sleeper(name: str, delay: float) -> None:
+            await asyncio.sleep(delay)
+            woke.append(name)
+
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(sleeper("late", 600.0))
+            tg.create_task(sleeper("early", 0.25))
+            tg.create_task(sleeper("middle", 60.0))
+            with pytest.raises(TimeoutError):
+                async with asyncio.timeout(3.0):
+                    await asyncio.Event().wait()
+        return woke, loop.time() - start
+
+    woke, elapsed = _run_from(start, main)
+    assert woke == ["early", "middle", "late"]
+    assert elapsed == pytest.approx(600.0, abs=2 * math.ulp(start + 600.0))
