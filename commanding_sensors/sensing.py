@@ -172,7 +172,7 @@ class Readings:
             if self._frame is not None and self._new.is_set():
                 self._hub._reacted(self._frame.seq)  # it will never react to this one
             self.closed = True
-            self._hub._subscribers.discard(self)
+            self._hub._subscribers.pop(self, None)
             self._new.set()
 
     def __aiter__(self) -> Readings:
@@ -218,7 +218,9 @@ class SensorHub:
         self.server = server
         self.robot = robot if robot is not None else server.robot
         self.config = config or HubConfig()
-        self._subscribers: set[Readings] = set()
+        # In the order they subscribed (a set's order would follow object identity,
+        # which differs from process to process: same seed, same trace).
+        self._subscribers: dict[Readings, None] = {}
         self._seq = 0
         self._owing = 0
         self._hold: Hold | None = None
@@ -266,7 +268,7 @@ class SensorHub:
     def subscribe(self, name: str = "") -> Readings:
         """A new subscription; it receives every frame published from now on."""
         readings = Readings(self, name)
-        self._subscribers.add(readings)
+        self._subscribers[readings] = None
         return readings
 
     def attach(
