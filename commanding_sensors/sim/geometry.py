@@ -142,6 +142,31 @@ def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> Float
     return np.asarray(np.hypot(closest[:, 0] - p[0], closest[:, 1] - p[1]))
 
 
+def segment_distance(p: FloatArray, q: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """Distance from the segment ``p -> q`` to each segment ``a[i] -> b[i]`` (0 where
+    they cross)."""
+    d = q - p
+    e = b - a
+
+    def cross(u: FloatArray, v: FloatArray) -> FloatArray:
+        return np.asarray(u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0])
+
+    # p, q on either side of each a -> b, and a, b on either side of p -> q
+    side_p, side_q = cross(e, p - a), cross(e, q - a)
+    side_a, side_b = cross(d, a - p), cross(d, b - p)
+    crossing = (side_p * side_q <= 0) & (side_a * side_b <= 0)
+    dd = max(float(d @ d), 1e-300)
+    ends = []
+    for point in (a, b):  # the walls' ends to p -> q
+        t = np.clip((point - p) @ d / dd, 0.0, 1.0)
+        closest = p + t[:, None] * d
+        ends.append(np.hypot(*(point - closest).T))
+    nearest = np.minimum.reduce(
+        [point_segment_distance(p, a, b), point_segment_distance(q, a, b), *ends]
+    )
+    return np.asarray(np.where(crossing, 0.0, nearest))
+
+
 class Rays:
     """Rays in the layout :func:`cast` works on: one row ``[ox, oy, dx, dy,
     cross(d, o), 1]`` per ray (``rows``, ``(R, 6)``), and ``tmax`` (with its bit

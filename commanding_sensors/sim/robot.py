@@ -2,10 +2,14 @@
 :class:`~.world.World`.
 
 **Stepping.**  The physics runs at a fixed step ``dt`` (100 Hz by default) in the
-event loop's time.  There is no background task: every call (and the
-``true_pose`` / ``odometry`` properties) first catches the simulation up to
-``loop.time()``, step by step, so contact with a wall happens at the right
-simulated time whether or not anyone is reading sensors.  ``async with
+event loop's time.  There is no background task: every call and every public
+reading (``true_pose``, ``odometry``, ``motion``, ``time``) first catches the
+simulation up to ``loop.time()``, step by step, so contact with a wall happens at
+the right simulated time whether or not anyone is reading sensors.  A long
+catch-up does not take every step: a robot at rest jumps to now at once, and one
+in steady motion (speeds reached, no turn under way) jumps along its arc in closed
+form as far as no wall is within reach of its body; only the last steps before
+now, which the sonar ring looks back on, are taken one by one.  ``async with
 SimulatedRobot(...) as robot:`` is supported and stops the robot on exit.
 
 **Time mode.**  ``realtime=False`` (fast) needs the virtual clock of
@@ -61,7 +65,7 @@ from ..robot import (
     RobotState,
     SonarScan,
 )
-from .geometry import FloatArray, IntArray
+from .geometry import FloatArray, IntArray, point_segment_distance, segment_distance
 from .kinematics import DriveConfig, approach, arc, wrap
 from .sensors import BumperConfig, InfraredConfig, Sensors, SonarConfig
 from .telemetry import (
@@ -75,6 +79,9 @@ from .telemetry import (
 from .world import World
 
 _STILL = 1e-6  # m/s or rad/s: slower than this is standing still
+_JUMP_MIN = 8  # steps: a catch-up jumps (see _jump) only further than this
+_JUMP_RETRY = 64  # steps taken one by one before a catch-up tries to jump again
+_CLEARANCE = 0.01  # m: a jump keeps the body at least this far from every wall
 
 
 class SimConfig(BaseModel):
@@ -138,7 +145,8 @@ class SimulatedRobot:
         self._steps = 0
         self._sample_every = max(1, round(self.config.telemetry_period / self.config.dt))
         ring_steps = math.ceil(SONAR_COUNT * self.config.sonar.fire_interval / self.config.dt)
-        self._history: deque[tuple[float, Pose]] = deque(maxlen=ring_steps + 4)
+        self._tail = ring_steps + 4  # steps a catch-up takes one by one (see _history)
+        self._history: deque[tuple[float, Pose]] = deque(maxlen=self._tail)
         self._ring = asyncio.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
 
@@ -160,6 +168,10 @@ class SimulatedRobot:
     def motion(self) -> Motion:
         """What the robot is doing: the commanded motion, or, once zero speed is
         commanded, the actual one (a braking robot is not stopped yet)."""
+        self._catch_up_if_running()
+        return self._motion()
+
+    def _motion(self) -> Motion:
         if self._turn_dir:
             return Motion.ROTATING
         if self._v_cmd > 0:
@@ -174,7 +186,12 @@ class SimulatedRobot:
 
     @property
     def time(self) -> float:
-        """The simulation's own time: the end of its last physics step."""
+        """The simulation's own time: the end of its last physics step (after
+        catching up: the last step at or before now)."""
+        self._catch_up_if_running()
+        return self._time()
+
+    def _time(self) -> float:
         return (self._epoch or 0.0) + self._steps * self.config.dt
 
     def place(self, x: float, y: float, heading: float) -> None:
@@ -186,8 +203,8 @@ class SimulatedRobot:
         self._true = pose
         self._halt()
         self._blocked = False
-        self._history.append((self.time, pose))
-        self._record(PlacedRecord(time=self.time, true_pose=pose))
+        self._history.append((self._time(), pose))
+        self._record(PlacedRecord(time=self._time(), true_pose=pose))
 
     # -- Robot ------------------------------------------------------------------------
 
@@ -207,7 +224,7 @@ class SimulatedRobot:
         if not isinstance(command, Command):
             raise RobotError(f"not a Command: {command!r}")
         self._catch_up()
-        self._record(CommandRecord(time=self.time, command=command))
+        self._record(CommandRecord(time=self._time(), command=command))
         drive = self.config.drive
         name = command.name
         if name is CommandName.RESET:
@@ -234,13 +251,13 @@ class SimulatedRobot:
 
     async def stop(self) -> None:
         self._catch_up()
-        self._record(CommandRecord(time=self.time, command=Command.stop(), via="stop"))
+        self._record(CommandRecord(time=self._time(), command=Command.stop(), via="stop"))
         self._halt(keep_speed=True)
 
     async def read_state(self) -> RobotState:
         now = self._catch_up()
         state = RobotState(
-            time=now, pose=self._odo, linear=self._v, angular=self._w, motion=self.motion
+            time=now, pose=self._odo, linear=self._v, angular=self._w, motion=self._motion()
         )
         self._record(state)
         return state
@@ -329,18 +346,95 @@ class SimulatedRobot:
             self._sample()
         due = math.floor((now - self._epoch) / self.config.dt + 1e-9)
         while self._steps < due:
-            self._step()
+            # The last steps are taken one by one: the sonar ring looks back on them.
+            if due - self._steps > _JUMP_MIN + self._tail and self._jump(due - self._tail):
+                continue
+            for _ in range(min(_JUMP_RETRY, due - self._steps)):
+                self._step()
         return now
+
+    def _jump(self, due: int) -> bool:
+        """Move the robot from its step to step ``due`` (or part of the way) in one
+        go, if the motion there needs no stepping: at rest, or in steady motion (the
+        speeds reached, no turn under way) with no wall within reach of the body
+        along the arc.  Returns whether it moved; the result is the one the steps
+        would give, up to rounding."""
+        if self._turn_dir or self._v != self._v_cmd or self._w != self._w_cmd:
+            return False
+        n = due - self._steps
+        if self._v or self._w:
+            n = self._clear_steps(n)
+            if n < _JUMP_MIN:
+                return False
+        first = self._steps
+        start_true, start_odo = self._true, self._odo
+        vt, wt = self.config.drive.true_velocities(self._v, self._w)
+        dt = self.config.dt
+
+        def at(k: int) -> tuple[Pose, Pose]:
+            """The true pose and the odometry ``k`` steps after ``first``."""
+            if not (self._v or self._w):
+                return start_true, start_odo
+            true, odo = arc(start_true, vt, wt, k * dt), arc(start_odo, self._v, self._w, k * dt)
+            return Pose(true.x, true.y, wrap(true.heading)), Pose(odo.x, odo.y, wrap(odo.heading))
+
+        # The pose records the steps would have made (only those a bounded
+        # telemetry would keep: the others count as dropped at once).
+        every = self._sample_every
+        samples = range((first // every + 1) * every, first + n + 1, every)
+        limit = self.telemetry.limit
+        if limit is not None and len(samples) > limit:
+            self.telemetry.skip(len(samples) - limit)
+            samples = samples[len(samples) - limit :]
+        for k in samples:
+            self._steps = k
+            self._true, self._odo = at(k - first)
+            self._sample()
+        self._steps = first + n
+        self._true, self._odo = at(n)
+        if self._v or self._w:
+            self._blocked = False
+        self._history.append((self._time(), self._true))
+        return True
+
+    def _clear_steps(self, n: int) -> int:
+        """At most ``n``: how many steps of the current steady motion keep the body
+        clear of every wall (halving ``n`` until they do; 0 if none found)."""
+        drive, dt = self.config.drive, self.config.dt
+        vt, wt = drive.true_velocities(self._v, self._w)
+        reach = math.hypot(drive.length, drive.width) / 2 + _CLEARANCE
+        seg = self.world.segments
+        x, y, heading = self._true
+        if abs(wt) > 1e-12:
+            # Whole turns: the body stays in the annulus its circle sweeps.
+            r = vt / wt
+            cx, cy = x - r * math.sin(heading), y + r * math.cos(heading)
+            centre = np.array([cx, cy])
+            nearest = point_segment_distance(centre, seg.a, seg.b)
+            farthest = np.maximum(np.hypot(*(seg.a - centre).T), np.hypot(*(seg.b - centre).T))
+            if not np.any((nearest <= abs(r) + reach) & (farthest >= abs(r) - reach)):
+                return n
+            n = min(n, math.floor(math.pi / 2 / (abs(wt) * dt)))  # a quarter turn at most
+        p = np.array([x, y])
+        while n >= _JUMP_MIN:
+            # Within the body's reach of the chord, widened by the arc's sagitta.
+            end = arc(self._true, vt, wt, n * dt)
+            sagitta = abs(vt / wt) * (1 - math.cos(wt * n * dt / 2)) if abs(wt) > 1e-12 else 0.0
+            q = np.array([end.x, end.y])
+            if not np.any(segment_distance(p, q, seg.a, seg.b) <= reach + sagitta):
+                return n
+            n //= 2
+        return 0
 
     def _sample(self) -> None:
         self._record(
             PoseRecord(
-                time=self.time,
+                time=self._time(),
                 true_pose=self._true,
                 odometry=self._odo,
                 linear=self._v,
                 angular=self._w,
-                motion=self.motion,
+                motion=self._motion(),
             )
         )
 
@@ -383,7 +477,7 @@ class SimulatedRobot:
                         self._v_cmd, self._w_cmd = self._resume, 0.0
         else:
             self._v = self._w = 0.0
-        self._history.append((self.time, self._true))
+        self._history.append((self._time(), self._true))
         if self._steps % self._sample_every == 0:
             self._sample()
 
@@ -396,7 +490,7 @@ class SimulatedRobot:
             pressed = self._pressed()
             self._record(
                 CollisionRecord(
-                    time=self.time,
+                    time=self._time(),
                     true_pose=self._true,
                     odometry=self._odo,
                     walls=tuple(sorted({labels[i] for i in walls})),

@@ -102,6 +102,11 @@ class Telemetry:
                 return
         self.records.append(record)
 
+    def skip(self, count: int) -> None:
+        """Count ``count`` records as made and dropped at once (a bounded telemetry
+        would have dropped them before anyone could read them)."""
+        self.dropped += count
+
     def of_kind(self, kind: str) -> list[Record]:
         return [r for r in self.records if r.kind == kind]
 
