@@ -92,3 +92,29 @@ def test_open_door_is_a_gap_closed_door_is_not(tmp_path: Path) -> None:
         write(tmp_path, HALL + "[[doors]]\nat = [5, 0]\nwidth = 1.0\nopen = false\n")
     )
     assert len(closed.segments) == 4 and not closed.doors[0].open
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "entry", "field"),
+    [
+        ("x = 1.0", "x = true", "start", "start.x"),
+        ("y = 1.0", 'y = "1"', "start", "start.y"),
+        ("[10, 0]", "[10, false]", "walls[0]", "walls[0].points[1][1]"),
+        ("closed = true", "closed = 1", "walls[0]", "walls[0].closed"),
+        ('name = "t"', "name = 7", "", "name"),
+    ],
+)
+def test_a_bool_or_a_string_is_not_a_number_nor_a_number_a_bool(
+    tmp_path: Path, old: str, new: str, entry: str, field: str
+) -> None:
+    path = write(tmp_path, HALL.replace(old, new))
+    with pytest.raises(WorldError) as err:
+        World.from_toml(path)
+    message = str(err.value)
+    assert message.startswith(f"{path}: ")
+    assert (f"entry {entry}, field {field}:" if entry else f": field {field}:") in message
+
+
+def test_integers_are_numbers(tmp_path: Path) -> None:
+    world = World.from_toml(write(tmp_path, HALL.replace("x = 1.0", "x = 1")))
+    assert world.start.x == 1.0 and isinstance(world.start.x, float)

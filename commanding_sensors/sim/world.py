@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, Strict, StrictBool, StrictStr, ValidationError
 
 from ..robot import Pose
 from .geometry import (
@@ -53,7 +53,11 @@ from .geometry import (
     rotate,
 )
 
-Point = tuple[float, float]
+Number = Annotated[float, Strict()]
+"""A number in a world file: an integer or a float, never a bool nor a string
+(TOML's ``x = true`` and ``x = "1"`` are refused, not read as 1)."""
+Point = tuple[Number, Number]
+Length = Annotated[float, Strict(), Field(gt=0)]
 
 DOOR_TOLERANCE = 0.01
 """A door's centre must lie within this distance (m) of the wall it is set in."""
@@ -68,29 +72,29 @@ _ENTRY = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
 class PoseEntry(BaseModel):
     model_config = _ENTRY
-    x: float
-    y: float
-    heading_deg: float = 0.0
+    x: Number
+    y: Number
+    heading_deg: Number = 0.0
 
 
 class GoalEntry(BaseModel):
     model_config = _ENTRY
-    x: float
-    y: float
-    heading_deg: float | None = None
+    x: Number
+    y: Number
+    heading_deg: Number | None = None
 
 
 class WallEntry(BaseModel):
     model_config = _ENTRY
     points: Annotated[list[Point], Field(min_length=2)]
-    closed: bool = False
+    closed: StrictBool = False
 
 
 class BoxEntry(BaseModel):
     model_config = _ENTRY
     center: Point
-    size: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]]
-    angle_deg: float = 0.0
+    size: tuple[Length, Length]
+    angle_deg: Number = 0.0
 
 
 class RoomEntry(BaseModel):
@@ -102,15 +106,15 @@ class RoomEntry(BaseModel):
 class DoorEntry(BaseModel):
     model_config = _ENTRY
     at: Point
-    width: Annotated[float, Field(gt=0)]
-    open: bool = True
+    width: Length
+    open: StrictBool = True
 
 
 class WorldFile(BaseModel):
     """The schema of a world file."""
 
     model_config = _ENTRY
-    name: str = "world"
+    name: StrictStr = "world"
     start: PoseEntry
     goal: GoalEntry | None = None
     walls: list[WallEntry] = []
@@ -130,7 +134,9 @@ def _explain(source: str, error: ValidationError) -> WorldError:
     lines = []
     for item in error.errors():
         loc = item["loc"]
-        entry = _where(tuple(loc[:2])) if len(loc) >= 2 and isinstance(loc[1], int) else ""
+        entry = ""
+        if len(loc) >= 2:  # walls[2] in a list of entries, start in a table
+            entry = _where(tuple(loc[:2]) if isinstance(loc[1], int) else tuple(loc[:1]))
         where = _where(tuple(loc))
         got = f" (got {item['input']!r})" if item["type"] != "missing" else ""
         head = f"entry {entry}, field {where}" if entry else f"field {where}"
