@@ -9,8 +9,12 @@ import asyncio
 import math
 from collections.abc import Callable
 
-from benchmarks.memory import TELEMETRY_LIMIT, Parts, keep_driving
+import numpy as np
+
+from benchmarks.memory import TELEMETRY_LIMIT, WORLD, Parts, keep_driving
 from commanding_sensors import clock
+from commanding_sensors.sim import World
+from commanding_sensors.sim.geometry import SegmentGrid
 
 SECONDS = 600.0
 
@@ -50,3 +54,15 @@ def test_a_long_run_keeps_its_structures_bounded() -> None:
     cells = math.ceil(x1 - x0 + 2) * math.ceil(y1 - y0 + 2)
     assert late[-1]["grid cache"] <= 8 * cells
     assert parts.robot.telemetry.dropped > 0
+
+
+def test_the_segment_grid_keeps_at_most_its_cache_size_and_answers_alike() -> None:
+    world = World.from_toml(WORLD)
+    small = SegmentGrid(world.segments, cache_size=16)
+    rng = np.random.default_rng(5)
+    for x, y, r in zip(
+        rng.uniform(0, 30, 500), rng.uniform(0, 2.4, 500), rng.choice([0.5, 4.0], 500), strict=True
+    ):
+        got = small.near(float(x), float(y), float(r)).index
+        assert np.array_equal(got, world.grid.near(float(x), float(y), float(r)).index)
+        assert len(small._cache) <= 16

@@ -109,12 +109,15 @@ class SegmentGrid:
 
     A segment belongs to a query of radius ``r`` from cell ``c`` when its distance to
     the cell's centre is at most ``r`` plus the cell's half-diagonal; the answer is
-    therefore a superset of what a point anywhere in the cell needs.
+    therefore a superset of what a point anywhere in the cell needs.  The cache
+    keeps at most ``cache_size`` answers (the oldest go first), so a robot roaming a
+    large world for hours does not fill memory with every cell it ever crossed.
     """
 
-    def __init__(self, segments: Segments, cell: float = 1.0) -> None:
+    def __init__(self, segments: Segments, cell: float = 1.0, cache_size: int = 4096) -> None:
         self.segments = segments
         self.cell = cell
+        self.cache_size = cache_size
         self._cache: dict[tuple[int, int, float], Candidates] = {}
         self._all = Candidates.of(segments, np.arange(len(segments), dtype=np.intp))
 
@@ -129,6 +132,8 @@ class SegmentGrid:
             reach = radius + self.cell * math.sqrt(0.5)
             dist = point_segment_distance(centre, self.segments.a, self.segments.b)
             found = Candidates.of(self.segments, np.flatnonzero(dist <= reach))
+            if len(self._cache) >= self.cache_size:
+                del self._cache[next(iter(self._cache))]
             self._cache[key] = found
         return found
 
