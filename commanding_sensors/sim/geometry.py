@@ -114,7 +114,7 @@ class SegmentGrid:
     large world for hours does not fill memory with every cell it ever crossed.
     """
 
-    def __init__(self, segments: Segments, cell: float = 1.0, cache_size: int = 4096) -> None:
+    def __init__(self, segments: Segments, cell: float = 1.0, cache_size: int = 1024) -> None:
         self.segments = segments
         self.cell = cell
         self.cache_size = cache_size
