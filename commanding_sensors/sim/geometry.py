@@ -109,12 +109,15 @@ class SegmentGrid:
 
     A segment belongs to a query of radius ``r`` from cell ``c`` when its distance to
     the cell's centre is at most ``r`` plus the cell's half-diagonal; the answer is
-    therefore a superset of what a point anywhere in the cell needs.
+    therefore a superset of what a point anywhere in the cell needs.  The cache
+    keeps at most ``cache_size`` answers (the oldest go first), so a robot roaming a
+    large world for hours does not fill memory with every cell it ever crossed.
     """
 
-    def __init__(self, segments: Segments, cell: float = 1.0) -> None:
+    def __init__(self, segments: Segments, cell: float = 1.0, cache_size: int = 1024) -> None:
         self.segments = segments
         self.cell = cell
+        self.cache_size = cache_size
         self._cache: dict[tuple[int, int, float], Candidates] = {}
         self._all = Candidates.of(segments, np.arange(len(segments), dtype=np.intp))
 
@@ -129,6 +132,8 @@ class SegmentGrid:
             reach = radius + self.cell * math.sqrt(0.5)
             dist = point_segment_distance(centre, self.segments.a, self.segments.b)
             found = Candidates.of(self.segments, np.flatnonzero(dist <= reach))
+            if len(self._cache) >= self.cache_size:
+                del self._cache[next(iter(self._cache))]
             self._cache[key] = found
         return found
 
@@ -140,6 +145,31 @@ def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> Float
     t = np.clip(np.einsum("ij,ij->i", p - a, e) / np.maximum(ee, 1e-300), 0.0, 1.0)
     closest = a + t[:, None] * e
     return np.asarray(np.hypot(closest[:, 0] - p[0], closest[:, 1] - p[1]))
+
+
+def segment_distance(p: FloatArray, q: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """Distance from the segment ``p -> q`` to each segment ``a[i] -> b[i]`` (0 where
+    they cross)."""
+    d = q - p
+    e = b - a
+
+    def cross(u: FloatArray, v: FloatArray) -> FloatArray:
+        return np.asarray(u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0])
+
+    # p, q on either side of each a -> b, and a, b on either side of p -> q
+    side_p, side_q = cross(e, p - a), cross(e, q - a)
+    side_a, side_b = cross(d, a - p), cross(d, b - p)
+    crossing = (side_p * side_q <= 0) & (side_a * side_b <= 0)
+    dd = max(float(d @ d), 1e-300)
+    ends = []
+    for point in (a, b):  # the walls' ends to p -> q
+        t = np.clip((point - p) @ d / dd, 0.0, 1.0)
+        closest = p + t[:, None] * d
+        ends.append(np.hypot(*(point - closest).T))
+    nearest = np.minimum.reduce(
+        [point_segment_distance(p, a, b), point_segment_distance(q, a, b), *ends]
+    )
+    return np.asarray(np.where(crossing, 0.0, nearest))
 
 
 class Rays:
