@@ -14,7 +14,7 @@ from collections import deque
 from collections.abc import Awaitable
 from typing import TYPE_CHECKING, Protocol
 
-from .arbitration import ClientEntry, ExitEntry, LockEntry, valid_priority
+from .arbitration import ClientEntry, ExitEntry, LockEntry, Pending, valid_priority
 from .commands import Command, Verdict
 from .robot import RobotState
 
@@ -25,11 +25,13 @@ __all__ = ["Client", "EmergencyExit", "Hold", "Lock", "ServerPort", "Subscriptio
 
 
 class ServerPort(Protocol):
-    """The server as its handles see it."""
+    """The server as its handles see it (nine members; nothing else of it)."""
 
     def submit_for(
-        self, client: Client, command: Command, priority: int | None
-    ) -> asyncio.Future[Verdict]: ...
+        self, client: Client, command: Command, priority: int | None, *, watch: bool
+    ) -> tuple[Pending, asyncio.Future[Verdict]]: ...
+
+    def withdraw(self, pending: Pending) -> None: ...
 
     def disconnect_client(self, client: Client) -> None: ...
 
@@ -101,13 +103,18 @@ class Client:
     ) -> asyncio.Future[Verdict]:
         """Submit ``command`` and return at once a future of its verdict.  Cancelling
         the future before its decision withdraws the command."""
-        return self.server.submit_for(self, command, priority)
+        return self.server.submit_for(self, command, priority, watch=True)[1]
 
     async def submit(self, command: Command, *, priority: int | None = None) -> Verdict:
         """Submit ``command`` (at this client's priority unless ``priority`` is given)
         and wait for its verdict.  Cancelled before its decision (a timeout, say), the
         command is withdrawn and never executed."""
-        return await self.server.submit_for(self, command, priority)
+        pending, future = self.server.submit_for(self, command, priority, watch=False)
+        try:
+            return await future
+        except asyncio.CancelledError:
+            self.server.withdraw(pending)
+            raise
 
     def disconnect(self) -> None:
         """Leave the server; pending commands of this client are refused."""

@@ -141,6 +141,28 @@ ServerRecord = Verdict | Decision | Notice
 ClientBehaviour = Callable[[Client], Awaitable[None]]
 
 
+_VERDICT_FIELDS = frozenset(Verdict.model_fields)
+_set_attribute = object.__setattr__
+
+
+def trusted_verdict(values: dict[str, Any]) -> Verdict:
+    """A :class:`Verdict` made from values that were validated where they entered
+    (the command at its construction, the priority at ``submit``) and that the
+    core produced (ids, times, outcome, reason), so they are not validated again:
+    the way pydantic's ``model_construct`` makes a model, without its generality
+    (every field is given), at a third of a validated verdict's cost on the
+    server's hot path.  ``tests/test_server_safety.py`` checks that it equals the
+    validated verdict and dumps the same JSON."""
+    if values.keys() != _VERDICT_FIELDS:
+        raise AssertionError(f"a verdict needs exactly {sorted(_VERDICT_FIELDS)}")
+    verdict = Verdict.__new__(Verdict)
+    _set_attribute(verdict, "__dict__", values)
+    _set_attribute(verdict, "__pydantic_fields_set__", set(_VERDICT_FIELDS))
+    _set_attribute(verdict, "__pydantic_extra__", None)
+    _set_attribute(verdict, "__pydantic_private__", None)
+    return verdict
+
+
 def _submission(pending: Pending) -> Submission:
     return Submission(
         id=pending.id,
@@ -223,9 +245,7 @@ class Server:
         self._arbiter: asyncio.Task[None] | None = None
         self._watchdog: asyncio.Task[None] | None = None
         self._client_tasks: dict[asyncio.Task[None], None] = {}
-
-    def _now(self) -> float:
-        return asyncio.get_running_loop().time()
+        self._loop: asyncio.AbstractEventLoop  # set on entry
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -376,19 +396,21 @@ class Server:
 
     def _deliver(self, answer: Answer, executed: Submission | None) -> None:
         pending = answer.pending
-        verdict = Verdict(
-            kind="verdict",
-            id=pending.id,
-            client=pending.client.name,
-            client_id=pending.client.id,
-            priority=pending.priority,
-            command=pending.command,
-            outcome=answer.outcome,
-            executed=executed,
-            decision=answer.decision,
-            submitted_at=pending.submitted_at,
-            decided_at=answer.time,
-            reason=answer.reason,
+        verdict = trusted_verdict(
+            {
+                "kind": "verdict",
+                "id": pending.id,
+                "client": pending.client.name,
+                "client_id": pending.client.id,
+                "priority": pending.priority,
+                "command": pending.command,
+                "outcome": answer.outcome,
+                "executed": executed,
+                "decision": answer.decision,
+                "submitted_at": pending.submitted_at,
+                "decided_at": answer.time,
+                "reason": answer.reason,
+            }
         )
         future = cast("asyncio.Future[Verdict] | None", pending.token)
         pending.token = None
@@ -428,7 +450,7 @@ class Server:
 
     def _time(self) -> float:
         """The loop's time, or 0 before the server has a loop (connecting early)."""
-        loop = getattr(self, "_loop", None)
+        loop: asyncio.AbstractEventLoop | None = getattr(self, "_loop", None)
         return loop.time() if loop is not None else 0.0
 
     def run_client(self, name: str, behaviour: ClientBehaviour, priority: int = 5) -> Client:
@@ -487,25 +509,36 @@ class Server:
     # ------------------------------------------------------------------ submission
 
     def submit_for(
-        self, client: Client, command: Command, priority: int | None
-    ) -> asyncio.Future[Verdict]:
-        """Submit ``command`` for ``client`` (what :meth:`Client.submit` calls)."""
+        self, client: Client, command: Command, priority: int | None, *, watch: bool
+    ) -> tuple[Pending, asyncio.Future[Verdict]]:
+        """Submit ``command`` for ``client`` (what :meth:`Client.submit` calls).
+
+        ``watch``: a cancelled future withdraws the command (for futures handed to
+        the caller; :meth:`Client.submit` withdraws by itself when it is cancelled,
+        which spares a callback per command)."""
         if not isinstance(command, Command):
             raise TypeError(f"command: expected a Command, got {command!r}")
         self.robot.limits.check(command)  # raises CommandOutOfLimits, naming the field
-        core = self._core
-        pending = core.submit(client._entry, command, priority, self._time())
+        pending = self._core.submit(client._entry, command, priority, self._time())
+        # (the core refuses submissions before the server starts: there is a loop)
         future: asyncio.Future[Verdict] = self._loop.create_future()
         pending.token = future
         if not pending.answered:
-            future.add_done_callback(functools.partial(self._withdraw, pending))
+            if watch:
+                future.add_done_callback(functools.partial(self._cancelled, pending))
             self._wakeup.set()
         self._flush()
-        return future
+        return pending, future
 
-    def _withdraw(self, pending: Pending, future: asyncio.Future[Verdict]) -> None:
-        if future.cancelled() and not pending.answered:
-            self._core.withdraw(pending, self._loop.time())
+    def _cancelled(self, pending: Pending, future: asyncio.Future[Verdict]) -> None:
+        if future.cancelled():
+            self.withdraw(pending)
+
+    def withdraw(self, pending: Pending) -> None:
+        """Its submitter gave up waiting: withdraw ``pending`` if its decision has not
+        begun (what a cancelled :meth:`Client.submit` calls)."""
+        if not pending.answered:
+            self._core.withdraw(pending, self._time())
             self._flush()
 
     # ------------------------------------------------------------------ the arbiter

@@ -316,3 +316,34 @@ async def test_what_the_robot_cannot_do_is_refused_at_submit(
     message = str(caught.value)
     assert f"{field} = {value}" in message and "this robot takes" in message
     assert robot.executed_count == 0
+
+
+@pytest.mark.parametrize("executed", [False, True])
+def test_a_trusted_verdict_is_the_validated_verdict(executed: bool) -> None:
+    from commanding_sensors.commands import Submission
+    from commanding_sensors.server import trusted_verdict
+
+    command = Command.turn_left(30.0)
+    winner = Submission(id=3, client="avoid", client_id=1, priority=1, command=command)
+    values: dict[str, object] = {
+        "kind": "verdict",
+        "id": 7,
+        "client": "nav",
+        "client_id": 2,
+        "priority": 9,
+        "command": Command.go_forward(0.3),
+        "outcome": Outcome.REJECTED if executed else Outcome.REFUSED,
+        "executed": winner if executed else None,
+        "decision": 4 if executed else None,
+        "submitted_at": 1.25,
+        "decided_at": 1.5,
+        "reason": "lost to TURN-LEFT from 1" if executed else "locked at priority 3",
+    }
+    trusted, validated = trusted_verdict(dict(values)), Verdict(**values)  # type: ignore[arg-type]
+    assert trusted == validated
+    assert trusted.model_dump_json() == validated.model_dump_json()
+    assert trusted.model_fields_set == validated.model_fields_set
+    assert Verdict.model_validate_json(trusted.model_dump_json()) == validated
+    assert trusted.model_copy(update={"reason": "x"}).reason == "x"
+    with pytest.raises(AssertionError, match="exactly"):
+        trusted_verdict({"id": 1})
