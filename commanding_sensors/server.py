@@ -141,35 +141,40 @@ ServerRecord = Verdict | Decision | Notice
 ClientBehaviour = Callable[[Client], Awaitable[None]]
 
 
-_VERDICT_FIELDS = frozenset(Verdict.model_fields)
 _set_attribute = object.__setattr__
+Trusted = TypeVar("Trusted", Verdict, Submission)
 
 
-def trusted_verdict(values: dict[str, Any]) -> Verdict:
-    """A :class:`Verdict` made from values that were validated where they entered
-    (the command at its construction, the priority at ``submit``) and that the
-    core produced (ids, times, outcome, reason), so they are not validated again:
-    the way pydantic's ``model_construct`` makes a model, without its generality
-    (every field is given), at a third of a validated verdict's cost on the
-    server's hot path.  ``tests/test_server_safety.py`` checks that it equals the
-    validated verdict and dumps the same JSON."""
-    if values.keys() != _VERDICT_FIELDS:
-        raise AssertionError(f"a verdict needs exactly {sorted(_VERDICT_FIELDS)}")
-    verdict = Verdict.__new__(Verdict)
-    _set_attribute(verdict, "__dict__", values)
-    _set_attribute(verdict, "__pydantic_fields_set__", set(_VERDICT_FIELDS))
-    _set_attribute(verdict, "__pydantic_extra__", None)
-    _set_attribute(verdict, "__pydantic_private__", None)
-    return verdict
+def trusted(model: type[Trusted], values: dict[str, Any]) -> Trusted:
+    """A :class:`Verdict` or :class:`Submission` made from values that were
+    validated where they entered (the command at its construction, the priority at
+    ``submit``) and that the core produced (ids, times, outcome, reason), so they
+    are not validated again: the way pydantic's ``model_construct`` makes a model,
+    without its generality (every field is given), at a third of a validated
+    verdict's cost on the server's hot path.  ``tests/test_server_safety.py``
+    checks that it equals the validated record and dumps the same JSON."""
+    fields = model.model_fields
+    if values.keys() != fields.keys():
+        raise AssertionError(f"a {model.__name__} needs exactly {sorted(fields)}")
+    record = model.__new__(model)
+    _set_attribute(record, "__dict__", values)
+    _set_attribute(record, "__pydantic_fields_set__", set(fields))
+    _set_attribute(record, "__pydantic_extra__", None)
+    _set_attribute(record, "__pydantic_private__", None)
+    return record
 
 
 def _submission(pending: Pending) -> Submission:
-    return Submission(
-        id=pending.id,
-        client=pending.client.name,
-        client_id=pending.client.id,
-        priority=pending.priority,
-        command=pending.command,
+    client = pending.client
+    return trusted(
+        Submission,
+        {
+            "id": pending.id,
+            "client": client.name,
+            "client_id": client.id,
+            "priority": pending.priority,
+            "command": pending.command,
+        },
     )
 
 
@@ -396,7 +401,8 @@ class Server:
 
     def _deliver(self, answer: Answer, executed: Submission | None) -> None:
         pending = answer.pending
-        verdict = trusted_verdict(
+        verdict = trusted(
+            Verdict,
             {
                 "kind": "verdict",
                 "id": pending.id,
@@ -410,7 +416,7 @@ class Server:
                 "submitted_at": pending.submitted_at,
                 "decided_at": answer.time,
                 "reason": answer.reason,
-            }
+            },
         )
         future = cast("asyncio.Future[Verdict] | None", pending.token)
         pending.token = None

@@ -321,7 +321,7 @@ async def test_what_the_robot_cannot_do_is_refused_at_submit(
 @pytest.mark.parametrize("executed", [False, True])
 def test_a_trusted_verdict_is_the_validated_verdict(executed: bool) -> None:
     from commanding_sensors.commands import Submission
-    from commanding_sensors.server import trusted_verdict
+    from commanding_sensors.server import trusted
 
     command = Command.turn_left(30.0)
     winner = Submission(id=3, client="avoid", client_id=1, priority=1, command=command)
@@ -339,11 +339,13 @@ def test_a_trusted_verdict_is_the_validated_verdict(executed: bool) -> None:
         "decided_at": 1.5,
         "reason": "lost to TURN-LEFT from 1" if executed else "locked at priority 3",
     }
-    trusted, validated = trusted_verdict(dict(values)), Verdict(**values)  # type: ignore[arg-type]
-    assert trusted == validated
-    assert trusted.model_dump_json() == validated.model_dump_json()
-    assert trusted.model_fields_set == validated.model_fields_set
-    assert Verdict.model_validate_json(trusted.model_dump_json()) == validated
-    assert trusted.model_copy(update={"reason": "x"}).reason == "x"
+    made, validated = trusted(Verdict, dict(values)), Verdict(**values)  # type: ignore[arg-type]
+    assert made == validated
+    assert made.model_dump_json() == validated.model_dump_json()
+    assert made.model_fields_set == validated.model_fields_set
+    assert Verdict.model_validate_json(made.model_dump_json()) == validated
+    assert made.model_copy(update={"reason": "x"}).reason == "x"
+    submission = trusted(Submission, winner.model_dump() | {"command": command})
+    assert submission == winner and submission.model_dump_json() == winner.model_dump_json()
     with pytest.raises(AssertionError, match="exactly"):
-        trusted_verdict({"id": 1})
+        trusted(Verdict, {"id": 1})
