@@ -173,13 +173,13 @@ async def main() -> dict[str, object]:
     assert isinstance(ten, dict) and isinstance(one, dict)
     report["targets"] = {
         "p99_ratio_to_queue": ten["latency_us"]["p99"] / baseline["p99"],
-        "p99_ratio_ok": ten["latency_us"]["p99"] <= 5 * baseline["p99"],
-        "p99_under_100us": ten["latency_us"]["p99"] < 100,
-        # The server's decision capacity: one client, one command per decision.  With
-        # 10 clients flooding, each decision settles ~10 commands at once (see
-        # clients_10.commands_per_s), so fewer, larger decisions are made.
-        "decisions_capacity_ok": one["decisions_per_s"] >= 20_000,
-        "decisions_10_clients_ok": ten["decisions_per_s"] >= 20_000,
+        # issue 10: the 10-client p99 at most 3 times the bare hand-off's
+        "p99_ratio_ok": ten["latency_us"]["p99"] <= 3 * baseline["p99"],
+        # issue 10: one command per decision (one client), at least 50,000/s
+        "decisions_capacity_ok": one["decisions_per_s"] >= 50_000,
+        # issue 10: 10 clients flooding, at least 200,000 commands/s (each decision
+        # settles ~10 commands at once, see clients_10.decisions_per_s)
+        "flood_commands_ok": ten["commands_per_s"] >= 200_000,
         "memory_ok": memory["memory_growth_mb"] < 5,
     }
     return report
