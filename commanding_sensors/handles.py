@@ -25,7 +25,7 @@ __all__ = ["Client", "EmergencyExit", "Hold", "Lock", "ServerPort", "Subscriptio
 
 
 class ServerPort(Protocol):
-    """The server as its handles see it (nine members; nothing else of it)."""
+    """The server as its handles see it, and nothing else of it."""
 
     def submit_for(
         self, client: Client, command: Command, priority: int | None, *, watch: bool
