@@ -26,6 +26,7 @@ from commanding_sensors.serial.messages import (
     Execute,
     Hello,
     Infrared,
+    Message,
     Ping,
     ProtocolError,
     Read,
@@ -52,19 +53,19 @@ EVERY_MESSAGE = [
 ]
 
 
-def test_crc_is_ccitt_false():
+def test_crc_is_ccitt_false() -> None:
     assert crc16(b"123456789") == 0x29B1
 
 
 @pytest.mark.parametrize("message", EVERY_MESSAGE, ids=lambda m: type(m).__name__)
-def test_every_message_round_trips(message):
+def test_every_message_round_trips(message: Message) -> None:
     codec = Codec()
     [received] = codec.feed(codec.encode(513, message))
     assert received.seq == 513
     assert received.message == message
 
 
-def test_frame_layout():
+def test_frame_layout() -> None:
     wire = encode_frame(Frame(0x12, 0x0102, b"\x00\x04\x93\xe0"))
     assert wire[:2] == SYNC
     assert wire[2:7] == bytes([4, 4 ^ 0xFF, 0x12, 0x01, 0x02])
@@ -78,7 +79,7 @@ def stream_of(count: int) -> tuple[list[Frame], bytes]:
     return frames, b"".join(encode_frame(f) for f in frames)
 
 
-def test_any_split_gives_the_same_frames():
+def test_any_split_gives_the_same_frames() -> None:
     frames, wire = stream_of(5)
     for cut in range(len(wire) + 1):
         decoder = FrameDecoder()
@@ -88,7 +89,7 @@ def test_any_split_gives_the_same_frames():
     assert decoder.buffered == 0
 
 
-def test_garbage_is_skipped_and_counted():
+def test_garbage_is_skipped_and_counted() -> None:
     frames, wire = stream_of(3)
     junk = b"\x00\xaa\x13\xaa\xaa\x55\x07"
     decoder = FrameDecoder()
@@ -97,7 +98,7 @@ def test_garbage_is_skipped_and_counted():
     assert decoder.stats.frames == 3
 
 
-def test_corrupt_frame_is_rejected_and_the_next_one_kept(caplog):
+def test_corrupt_frame_is_rejected_and_the_next_one_kept(caplog: pytest.LogCaptureFixture) -> None:
     frames, wire = stream_of(3)
     bad = bytearray(wire)
     bad[len(encode_frame(frames[0])) - 1] ^= 0x40  # the first frame's CRC
@@ -108,7 +109,7 @@ def test_corrupt_frame_is_rejected_and_the_next_one_kept(caplog):
     assert "CRC mismatch" in caplog.text
 
 
-def test_oversized_and_bad_header_are_rejected():
+def test_oversized_and_bad_header_are_rejected() -> None:
     decoder = FrameDecoder(max_payload=8)
     big = encode_frame(Frame(1, 1, bytes(9)))
     small = encode_frame(Frame(1, 2, b"ok"))
@@ -120,7 +121,7 @@ def test_oversized_and_bad_header_are_rejected():
     assert decoder.stats.header_errors == 1
 
 
-def test_encode_refuses_out_of_range_fields():
+def test_encode_refuses_out_of_range_fields() -> None:
     with pytest.raises(ValueError):
         encode_frame(Frame(1, 70000, b""))
     with pytest.raises(ValueError):
@@ -131,7 +132,7 @@ def test_encode_refuses_out_of_range_fields():
         LABMATE.encode(Status(0.0, Pose(1e4, 0, 0), 0.0, 0.0, Motion.STOPPED))
 
 
-def test_ranges_and_ages_saturate():
+def test_ranges_and_ages_saturate() -> None:
     sonars = Sonars(100.0, Pose(0, 0, 0), (70.0, 0.0004), (-1.0, math.inf))
     decoded = LABMATE.decode(*LABMATE.encode(sonars))
     assert isinstance(decoded, Sonars)
@@ -152,7 +153,7 @@ def test_ranges_and_ages_saturate():
         (0x01, b"\x01", False),  # a version 1 HELLO: no session id
     ],
 )
-def test_bad_payloads_are_malformed_not_raised(type_, payload, unknown):
+def test_bad_payloads_are_malformed_not_raised(type_: int, payload: bytes, unknown: bool) -> None:
     with pytest.raises(ProtocolError):
         LABMATE.decode(type_, payload)
     codec = Codec()
@@ -162,7 +163,7 @@ def test_bad_payloads_are_malformed_not_raised(type_, payload, unknown):
     assert codec.malformed == 1
 
 
-def test_every_worked_example_in_the_protocol_doc_is_a_good_frame():
+def test_every_worked_example_in_the_protocol_doc_is_a_good_frame() -> None:
     from pathlib import Path
 
     doc = Path(__file__).parent.parent / "docs" / "protocol.md"

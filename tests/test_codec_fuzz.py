@@ -20,6 +20,7 @@ from commanding_sensors.serial.messages import (
     ErrorCode,
     Execute,
     Infrared,
+    Message,
     ProtocolError,
     Read,
     Reading,
@@ -73,7 +74,7 @@ messages = st.one_of(
 
 @FUZZ
 @given(st.binary(max_size=600))
-def test_random_bytes_never_raise(data):
+def test_random_bytes_never_raise(data: bytes) -> None:
     codec = Codec()
     received = codec.feed(data)
     assert codec.stats.frames == len(received)
@@ -82,7 +83,7 @@ def test_random_bytes_never_raise(data):
 
 @FUZZ
 @given(st.integers(0, 255), st.binary(max_size=300))
-def test_decode_raises_only_protocol_error(type_, payload):
+def test_decode_raises_only_protocol_error(type_: int, payload: bytes) -> None:
     try:
         LABMATE.decode(type_, payload)
     except ProtocolError:
@@ -91,7 +92,7 @@ def test_decode_raises_only_protocol_error(type_, payload):
 
 @FUZZ
 @given(st.lists(frames, max_size=6), st.data())
-def test_frames_survive_any_chunking(sent, data):
+def test_frames_survive_any_chunking(sent: list[Frame], data: st.DataObject) -> None:
     wire = b"".join(encode_frame(f) for f in sent)
     cuts = sorted(data.draw(st.lists(st.integers(0, len(wire)), max_size=8)))
     decoder = FrameDecoder()
@@ -110,7 +111,7 @@ def close(a: float, b: float, tolerance: float) -> bool:
 
 @FUZZ
 @given(messages)
-def test_messages_round_trip_to_wire_precision(message):
+def test_messages_round_trip_to_wire_precision(message: Message) -> None:
     codec = Codec()
     [received] = codec.feed(codec.encode(1, message))
     got = received.message
@@ -134,12 +135,13 @@ def test_messages_round_trip_to_wire_precision(message):
             assert got.code == message.code
             assert message.text.startswith(got.text.rstrip("\ufffd"))
         case Status() | Infrared() | Bumpers() | Read():
+            assert isinstance(got, Status | Infrared | Bumpers | Read)
             assert codec.encode(1, got) == codec.encode(1, message)
 
 
 @FUZZ
 @given(st.lists(frames, min_size=1, max_size=5), st.data())
-def test_one_corrupted_byte_loses_exactly_its_frame(sent, data):
+def test_one_corrupted_byte_loses_exactly_its_frame(sent: list[Frame], data: st.DataObject) -> None:
     wires = [encode_frame(f) for f in sent]
     wire = bytearray(b"".join(wires))
     at = data.draw(st.integers(0, len(wire) - 1))
@@ -157,7 +159,7 @@ def test_one_corrupted_byte_loses_exactly_its_frame(sent, data):
 
 @FUZZ
 @given(st.lists(frames, min_size=1, max_size=5), st.data())
-def test_mutated_streams_yield_only_sent_frames(sent, data):
+def test_mutated_streams_yield_only_sent_frames(sent: list[Frame], data: st.DataObject) -> None:
     wire = bytearray(b"".join(encode_frame(f) for f in sent))
     for _ in range(data.draw(st.integers(1, 6))):
         at = data.draw(st.integers(0, len(wire)))

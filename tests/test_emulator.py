@@ -39,7 +39,7 @@ from commanding_sensors.serial.link import open_link
 from commanding_sensors.serial.messages import Execute, Hello, Read, Reading, Status, Welcome
 from commanding_sensors.sim import SimulatedRobot
 
-FAST = {"timeout": 0.2, "backoff": (0.02, 0.2), "connect_timeout": 5.0}
+FAST: dict[str, Any] = {"timeout": 0.2, "backoff": (0.02, 0.2), "connect_timeout": 5.0}
 TIMEOUT = 20.0
 
 
@@ -127,11 +127,15 @@ def test_the_same_driver_coming_back_does_not_start_over() -> None:
     codec = Codec()
     replies: asyncio.Queue[Any] = asyncio.Queue()
 
+    def on_data(data: bytes) -> None:
+        for received in codec.feed(data):
+            replies.put_nowait(received)
+
     async def over_the_wire() -> None:
         async with robot, serve(robot, on_session=serving.on_session) as served:
             link = await open_link(
                 served.path,
-                lambda data: [replies.put_nowait(r) for r in codec.feed(data)],
+                on_data,
                 lambda exc: None,
             )
             try:

@@ -45,7 +45,7 @@ from commanding_sensors.serial.messages import (
 )
 
 ROOT = Path(__file__).resolve().parent.parent
-FAST = {"timeout": 0.2, "backoff": (0.02, 0.2), "connect_timeout": 5.0}
+FAST: dict[str, Any] = {"timeout": 0.2, "backoff": (0.02, 0.2), "connect_timeout": 5.0}
 
 
 def real_time(test: Callable[..., Awaitable[None]]) -> Callable[..., None]:
@@ -85,7 +85,7 @@ class Readings(RecordingRobot):
 
 
 @real_time
-async def test_every_request_round_trips():
+async def test_every_request_round_trips() -> None:
     robot = Readings()
     commands = [
         Command.reset(),
@@ -125,7 +125,7 @@ async def test_every_request_round_trips():
 
 
 @real_time
-async def test_a_refusal_is_a_robot_error_with_its_reason():
+async def test_a_refusal_is_a_robot_error_with_its_reason() -> None:
     robot = RecordingRobot(fail_on=lambda c: c.name == "TURN-LEFT")
     async with serve(robot) as served, SerialRobot(served.path, **FAST) as driver:
         with pytest.raises(RobotError, match="ROBOT_ERROR refused TURN-LEFT"):
@@ -136,7 +136,7 @@ async def test_a_refusal_is_a_robot_error_with_its_reason():
 
 
 @real_time
-async def test_a_repeated_command_is_answered_not_executed_again():
+async def test_a_repeated_command_is_answered_not_executed_again() -> None:
     robot = RecordingRobot()
     codec = Codec()
     replies: list[Any] = []
@@ -185,7 +185,7 @@ class Held(RecordingRobot):
 
 
 @real_time
-async def test_stop_overtakes_a_slow_command():
+async def test_stop_overtakes_a_slow_command() -> None:
     robot = Held()
     async with serve(robot) as served, SerialRobot(served.path, **FAST | {"retries": 50}) as d:
         going = asyncio.ensure_future(d.execute(Command.go_forward(0.3)))
@@ -198,7 +198,7 @@ async def test_stop_overtakes_a_slow_command():
 
 
 @real_time
-async def test_the_watchdog_stops_a_robot_left_moving():
+async def test_the_watchdog_stops_a_robot_left_moving() -> None:
     robot = RecordingRobot()
     async with (
         serve(robot, watchdog=0.2) as served,
@@ -210,7 +210,7 @@ async def test_the_watchdog_stops_a_robot_left_moving():
 
 
 @real_time
-async def test_keepalive_feeds_the_watchdog():
+async def test_keepalive_feeds_the_watchdog() -> None:
     robot = RecordingRobot()
     async with (
         serve(robot, watchdog=5.0) as served,
@@ -223,7 +223,7 @@ async def test_keepalive_feeds_the_watchdog():
 
 
 @real_time
-async def test_a_restarted_controller_is_noticed_and_the_link_recovers():
+async def test_a_restarted_controller_is_noticed_and_the_link_recovers() -> None:
     robot = RecordingRobot()
     states: list[LinkState] = []
     cable = PseudoTerminal()  # outlives both emulators, as a cable outlives a reboot
@@ -250,7 +250,7 @@ async def test_a_restarted_controller_is_noticed_and_the_link_recovers():
 
 
 @real_time
-async def test_a_lost_port_is_reopened_with_backoff(tmp_path):
+async def test_a_lost_port_is_reopened_with_backoff(tmp_path: Path) -> None:
     robot = RecordingRobot()
     port = tmp_path / "ttyROBOT"  # a stable name, as udev's /dev/serial/by-id gives
     async with serve(robot) as first:
@@ -273,14 +273,14 @@ async def test_a_lost_port_is_reopened_with_backoff(tmp_path):
 
 
 @real_time
-async def test_no_port_no_link(tmp_path):
+async def test_no_port_no_link(tmp_path: Path) -> None:
     with pytest.raises(RobotError, match="no link"):
         async with SerialRobot(str(tmp_path / "nothing"), connect_timeout=0.3):
             pass
 
 
 @real_time
-async def test_frames_round_trip_over_a_loop_port():
+async def test_frames_round_trip_over_a_loop_port() -> None:
     """``loop://`` has no file descriptor: its link reads and writes in threads."""
     codec = Codec()
     received: list[Any] = []
@@ -307,7 +307,7 @@ async def test_frames_round_trip_over_a_loop_port():
 
 
 @real_time
-async def test_a_loop_port_opens_but_finds_no_robot():
+async def test_a_loop_port_opens_but_finds_no_robot() -> None:
     """A ``loop://`` port echoes the driver's own requests: it opens, no echo is
     taken for a reply, and the robot is reported unreachable, never up."""
     states: list[LinkState] = []
@@ -334,7 +334,7 @@ async def test_a_loop_port_opens_but_finds_no_robot():
 
 
 @real_time
-async def test_a_socket_port_reaches_the_emulator():
+async def test_a_socket_port_reaches_the_emulator() -> None:
     """``socket://`` (a file descriptor: pyserial-asyncio watches it) to an
     emulator behind a TCP server on this machine."""
     robot = Readings()
@@ -374,7 +374,7 @@ def emulator_process(*args: str) -> subprocess.Popen[str]:
     [["--robot", "recording"], ["--world", str(ROOT / "examples" / "worlds" / "hallway.toml")]],
     ids=["recording", "simulator"],
 )
-def test_the_emulator_command_prints_a_port_that_works(args):
+def test_the_emulator_command_prints_a_port_that_works(args: list[str]) -> None:
     process = emulator_process(*args)
     try:
         assert process.stdout is not None

@@ -30,7 +30,7 @@ from commanding_sensors.serial.relay import Faults, FaultyRelay
 
 
 @real_time
-async def test_a_retry_across_a_reconnection_is_not_executed_again():
+async def test_a_retry_across_a_reconnection_is_not_executed_again() -> None:
     """Issue 9, attack 1: two requests in flight, every reply lost; the older gives
     up, the link goes down and comes back with ``HELLO``.  The younger is not sent
     again across the ``HELLO``: it fails, and if the robot took it, the ``HELLO``
@@ -58,7 +58,7 @@ async def test_a_retry_across_a_reconnection_is_not_executed_again():
 
 
 @real_time
-async def test_a_link_lost_mid_request_fails_the_request_at_once():
+async def test_a_link_lost_mid_request_fails_the_request_at_once() -> None:
     """The port goes away while a command is being carried out: the call raises
     at once, from the link loss, without waiting for its attempts to run out."""
     robot = Held()
@@ -138,7 +138,9 @@ fault_steps = st.lists(
     suppress_health_check=[HealthCheck.too_slow],
 )
 @given(fault_steps, st.integers(0, 1000))
-def test_any_fault_schedule_through_the_relay_is_truthful(steps, seed):
+def test_any_fault_schedule_through_the_relay_is_truthful(
+    steps: list[tuple[Faults, int]], seed: int
+) -> None:
     """1 % drop + 1 % corrupt + delays and cuts, as hypothesis schedules them,
     with reads beside the commands: no command twice, no verdict a lie."""
     asyncio.run(asyncio.wait_for(soak(steps, seed), 60))
@@ -147,7 +149,7 @@ def test_any_fault_schedule_through_the_relay_is_truthful(steps, seed):
 # ---- the wire's limits ----------------------------------------------------------
 
 
-def test_the_drivers_limits_never_exceed_the_wire():
+def test_the_drivers_limits_never_exceed_the_wire() -> None:
     driver = SerialRobot(
         "loop://",
         limits=RobotLimits(max_speed=1e300, max_angular=1e300, min_turn=1e-12, max_turn=1e9),
@@ -165,7 +167,7 @@ def test_the_drivers_limits_never_exceed_the_wire():
 
 
 @real_time
-async def test_the_server_refuses_at_submit_what_the_wire_cannot_carry():
+async def test_the_server_refuses_at_submit_what_the_wire_cannot_carry() -> None:
     async with (
         serve(RecordingRobot()) as served,
         SerialRobot(served.path, limits=RobotLimits(max_speed=1e300), **FAST) as driver,
@@ -192,7 +194,7 @@ async def test_the_server_refuses_at_submit_what_the_wire_cannot_carry():
         (Command.turn_right(1e-7), "angle = 1e-07"),
     ],
 )
-def test_encoding_a_value_beyond_the_wire_names_it(command, says):
+def test_encoding_a_value_beyond_the_wire_names_it(command: Command, says: str) -> None:
     with pytest.raises(ValueError) as raised:
         Codec().encode(1, Execute(command))
     assert type(raised.value) is ValueError and says in str(raised.value)
@@ -201,7 +203,7 @@ def test_encoding_a_value_beyond_the_wire_names_it(command, says):
 # ---- repeated warnings ----------------------------------------------------------
 
 
-def test_a_flood_of_garbage_costs_a_few_warnings(caplog):
+def test_a_flood_of_garbage_costs_a_few_warnings(caplog: pytest.LogCaptureFixture) -> None:
     """Issue 9, attack 18: garbage frames into the emulator.  Every one is counted;
     a warning is logged for the 1st, 10th, 100th... of each kind."""
     emulator = Emulator(RecordingRobot(), watchdog=None)
@@ -225,7 +227,7 @@ def test_a_flood_of_garbage_costs_a_few_warnings(caplog):
 # ---- bounded memory ---------------------------------------------------------------
 
 
-def test_a_long_session_runs_in_bounded_memory():
+def test_a_long_session_runs_in_bounded_memory() -> None:
     """Issue 9, attack 9: a driver and the emulator serving the simulator as the
     command line does (bounded telemetry), many reads and a few commands: after
     warm-up, what is allocated and kept does not grow with the requests."""

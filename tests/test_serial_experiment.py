@@ -58,7 +58,10 @@ def off_route(points: np.ndarray, route: np.ndarray) -> np.ndarray:
     length2 = np.maximum(np.sum(ab * ab, axis=1), 1e-12)
     t = np.clip(np.einsum("pnk,nk->pn", points[:, None, :] - a[None], ab) / length2, 0, 1)
     nearest = a[None] + t[..., None] * ab[None]
-    return np.min(np.hypot(*(points[:, None, :] - nearest).transpose(2, 0, 1)), axis=1)
+    distances: np.ndarray = np.min(
+        np.hypot(*(points[:, None, :] - nearest).transpose(2, 0, 1)), axis=1
+    )
+    return distances
 
 
 def test_experiment1_over_serial_matches_the_in_process_simulator() -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from typing import Any
 
 import pytest
 from test_serial import eventually, real_time
@@ -21,7 +22,7 @@ from commanding_sensors.serial.driver import LinkState, SerialRobot
 from commanding_sensors.serial.emulator import serve
 from commanding_sensors.serial.relay import Faults, FaultyRelay
 
-DRIVER = {
+DRIVER: dict[str, Any] = {
     "baudrate": 115200,
     "timeout": 0.05,
     "retries": 3,
@@ -91,7 +92,7 @@ async def run_commands(driver: SerialRobot, count: int) -> tuple[list[Command], 
     ids=["corrupt", "drop", "delay", "cut", "mixed"],
 )
 @real_time
-async def test_faults_never_double_execute_nor_lie(faults, seed):
+async def test_faults_never_double_execute_nor_lie(faults: Faults, seed: int) -> None:
     robot = LoggingRobot()
     async with (
         serve(robot, watchdog=0.5) as served,
@@ -114,7 +115,7 @@ async def test_faults_never_double_execute_nor_lie(faults, seed):
 
 
 @real_time
-async def test_a_cut_line_stops_the_robot_and_the_link_recovers():
+async def test_a_cut_line_stops_the_robot_and_the_link_recovers() -> None:
     robot = LoggingRobot()
     async with (
         serve(robot, watchdog=0.3) as served,
@@ -139,7 +140,7 @@ async def test_a_cut_line_stops_the_robot_and_the_link_recovers():
 
 
 @real_time
-async def test_a_retried_command_is_answered_from_memory_not_executed_again():
+async def test_a_retried_command_is_answered_from_memory_not_executed_again() -> None:
     robot = LoggingRobot()
     go = Command.go_forward(0.3)
     async with (
@@ -157,7 +158,7 @@ async def test_a_retried_command_is_answered_from_memory_not_executed_again():
 
 
 @real_time
-async def test_the_servers_verdicts_over_a_faulty_link_are_truthful():
+async def test_the_servers_verdicts_over_a_faulty_link_are_truthful() -> None:
     from commanding_sensors import Outcome, Server
 
     robot = LoggingRobot()
@@ -195,7 +196,9 @@ class Driving(RecordingRobot):
 
 
 @real_time
-async def test_while_the_link_is_down_the_robot_is_reported_stopped(caplog):
+async def test_while_the_link_is_down_the_robot_is_reported_stopped(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     robot = Driving()
     async with (
         serve(robot, watchdog=0.3) as served,

@@ -349,7 +349,7 @@ class Protocol1:
     number, forgotten at every ``HELLO``."""
 
     def __init__(self) -> None:
-        self.memory: dict[int, object] = {}
+        self.memory: dict[int, bytes | None] = {}
 
     def hello(self, session: int, seq: int) -> bool:
         self.memory.clear()
@@ -366,7 +366,7 @@ class Protocol1:
             del self.memory[next(iter(self.memory))]
         return Decision(Verdict.NEW, ticket=(0, seq))
 
-    def answered(self, ticket: tuple[int, int], reply: object) -> None:
+    def answered(self, ticket: tuple[int, int], reply: bytes) -> None:
         if ticket[1] in self.memory:
             self.memory[ticket[1]] = reply
 
@@ -383,9 +383,14 @@ def test_protocol_1_took_a_wrapped_command_for_a_retry() -> None:
     """Issue 9's second attack on the memory itself: a command, 65,535 reads, and a
     command with the first one's number.  Protocol 1 answered it from memory (an
     ACK for a command never carried out); protocol 2 carries it out."""
-    for memory, then in [(Protocol1(), Verdict.REPEAT), (Deduplicator(), Verdict.NEW)]:
+    memories: list[tuple[Protocol1 | Deduplicator, Verdict]] = [
+        (Protocol1(), Verdict.REPEAT),
+        (Deduplicator(), Verdict.NEW),
+    ]
+    for memory, then in memories:
         memory.hello(1, 4)
         first = memory.receive(5, command=True)
+        assert first.ticket is not None
         memory.answered(first.ticket, b"ack")
         for seq in range(6, 5 + SEQ_MODULO):
             memory.receive(seq % SEQ_MODULO, command=False)
