@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ from commanding_sensors.sensors import (
     ConfigError,
     IntelligentSensor,
     LookupTable,
+    Measurement,
     ReactionConfig,
     ReactionSensors,
     Rule,
@@ -77,20 +79,28 @@ def test_t_and_f_as_function_table_or_rules_interchangeably() -> None:
         robot.place(0.0, 0.0, math.pi)  # now the wall is 5 m behind the front sonar
         frames.append(await frame_of(robot))
         near = sonar_sensor(0)
-        t_variants = [
+        t_variants: list[Callable[[Measurement], str]] = [
             lambda m: "near" if m.value < 1.0 else "clear",
-            LookupTable({True: "near", False: "clear"}, key=lambda m: m.value < 1.0),
-            Rules([Rule("close", lambda m: m.value < 1.0, "near")], default="clear"),
+            LookupTable[Measurement, str](
+                {True: "near", False: "clear"}, key=lambda m: m.value < 1.0
+            ),
+            Rules[Measurement, str](
+                [Rule("close", lambda m: m.value < 1.0, "near")], default="clear"
+            ),
         ]
-        f_variants = [
+        f_variants: list[Callable[[str], Command | None]] = [
             lambda e: Command.stop() if e == "near" else None,
-            LookupTable({"near": Command.stop(), "clear": None}),
-            Rules([Rule("stop", lambda e: e == "near", Command.stop())], default=None),
+            LookupTable[str, Command | None]({"near": Command.stop(), "clear": None}),
+            Rules[str, Command | None](
+                [Rule("stop", lambda e: e == "near", Command.stop())], default=None
+            ),
         ]
         out = []
         for t in t_variants:
             for f in f_variants:
-                cs = CommandingSensor("stopper", IntelligentSensor("near-0", near, t), f, 2)
+                # CommandingSensor asks for an IntelligentSensor[object, E], which no
+                # IntelligentSensor[Measurement, E] is (R is invariant): a package type.
+                cs = CommandingSensor("stopper", IntelligentSensor("near-0", near, t), f, 2)  # type: ignore[arg-type]
                 out.append([None if (c := cs.react(fr)) is None else str(c.name) for fr in frames])
         return out
 

@@ -11,6 +11,7 @@ import pytest
 from pydantic import ValidationError
 
 from commanding_sensors import (
+    Client,
     ClientDisconnected,
     Command,
     CommandName,
@@ -353,7 +354,7 @@ async def test_a_crashing_client_is_disconnected_and_others_go_on(
         steady = server.connect("steady", priority=9)
         seen: list[Verdict] = []
 
-        async def crash(client: object) -> None:
+        async def crash(client: Client) -> None:
             assert hasattr(client, "submit_nowait")
             seen.append(await client.submit(Command.go_forward(0.1)))
             raise ValueError("a bug in a behaviour")
@@ -420,7 +421,7 @@ async def test_shutdown_cancels_an_execute_that_hangs() -> None:
         (lambda: Command.turn_left(angle=0), "angle", "0"),
         (lambda: Command.velocity(linear=math.nan, angular=0.0), "linear", "nan"),
         (lambda: Command(name=CommandName.GO_FRWD), "speed", "GO-FRWD"),
-        (lambda: Command(name="JUMP"), "name", "JUMP"),  # type: ignore[arg-type]
+        (lambda: Command(name="JUMP"), "name", "JUMP"),
         (lambda: ServerConfig(idle_after=-1), "idle_after", "-1"),
     ],
 )

@@ -8,12 +8,13 @@ import asyncio
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pytest
 
 from commanding_sensors import Command, Motion, clock
-from commanding_sensors.sim import SimulatedRobot, Telemetry, World
+from commanding_sensors.sim import CollisionRecord, PoseRecord, SimulatedRobot, Telemetry, World
 from commanding_sensors.sim.geometry import segment_distance
 
 WORLDS = Path(__file__).resolve().parent.parent / "examples" / "worlds"
@@ -50,7 +51,8 @@ def test_motion_and_time_read_now_not_the_last_step_taken() -> None:
             await robot.stop()
             await asyncio.sleep(5.0)
             # Nothing read the pose since stop(): the motion must still be now's.
-            assert robot.motion is Motion.STOPPED
+            # mypy keeps the narrowing to FORWARD from above across the awaits.
+            assert robot.motion is Motion.STOPPED  # type: ignore[comparison-overlap]
             await asyncio.sleep(1.0)
             assert robot.time == pytest.approx(asyncio.get_running_loop().time())
 
@@ -136,7 +138,8 @@ def test_a_jump_ends_where_the_steps_end(seed: int) -> None:
     for kind in ("pose", "collision"):
         a, b = jumped.telemetry.of_kind(kind), stepped.telemetry.of_kind(kind)
         assert [r.time for r in a] == pytest.approx([r.time for r in b], abs=1e-9)
-        poses_a, poses_b = np.array([r.true_pose for r in a]), np.array([r.true_pose for r in b])
+        poses_a = np.array([r.true_pose for r in cast(list[PoseRecord | CollisionRecord], a)])
+        poses_b = np.array([r.true_pose for r in cast(list[PoseRecord | CollisionRecord], b)])
         assert poses_a.shape == poses_b.shape
         assert np.allclose(poses_a, poses_b, rtol=0, atol=1e-6)
 
@@ -146,6 +149,7 @@ def test_a_jump_stops_short_of_a_wall_and_the_contact_happens_on_time() -> None:
     jumped, stepped = stepped_and_jumped(HALLWAY, Command.go_forward(1.0), 60.0, seed=1)
     [hit] = jumped.telemetry.of_kind("collision")
     [expected] = stepped.telemetry.of_kind("collision")
+    assert isinstance(hit, CollisionRecord) and isinstance(expected, CollisionRecord)
     assert hit.time == pytest.approx(expected.time, abs=1e-9)
     assert hit.true_pose == pytest.approx(expected.true_pose, abs=1e-6)
     assert jumped.motion is Motion.STOPPED

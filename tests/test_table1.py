@@ -37,7 +37,9 @@ def expected(key: tuple[str, ...], motion: str) -> str | None:
 
 
 CASES = [
-    (key, motion) for key in itertools.product("cf", repeat=4) for motion in ("forward", "backward")
+    (key, motion)
+    for key in itertools.product("cf", "cf", "cf", "cf")
+    for motion in ("forward", "backward")
 ]
 
 # A wall 0.4 m from the sonar ring on each side that is to read close; short

@@ -149,13 +149,14 @@ def test_replaying_a_trace_through_the_same_clients_makes_the_same_decisions(
 ) -> None:
     trace = short_run.trace
     assert trace.header.world is not None
+    world = trace.header.world
 
     async def replay() -> list[Decision]:
         robot = ReplayRobot(trace)
         async with Server(robot, seed=trace.header.seed) as server:
             stream = server.subscribe()
             async with SensorHub(server) as hub:
-                for reactor in EXPERIMENT.clients(World(trace.header.world)):
+                for reactor in EXPERIMENT.clients(World(world)):
                     hub.attach(reactor)
                 await asyncio.sleep(short_run.sim_seconds)
         return [r async for r in stream if isinstance(r, Decision)]
