@@ -22,6 +22,7 @@ import argparse
 import asyncio
 import contextlib
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from commanding_sensors import Server, SimulatedRobot, World, clock
@@ -41,7 +42,7 @@ from commanding_sensors.server import Subscription
 WORLD = Path(__file__).parent / "worlds" / "two_doors.toml"
 
 
-def travelled(metres: float) -> object:
+def travelled(metres: float) -> Callable[[Frame], bool]:
     def until(frame: Frame) -> bool:
         return frame.state is not None and frame.state.pose.x > metres
 
