@@ -5,6 +5,7 @@ the end of the path is marked, and a serial run (no truth) still draws."""
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -98,10 +99,8 @@ def test_the_axes_are_the_walls_with_a_margin_and_the_figure_follows_the_world(
     assert 1.0 < room_w / room_h < 2.5
 
 
-def test_the_png_has_the_figure_s_size(
-    hallway_run: RunResult, tmp_path: pytest.TempPathFactory
-) -> None:
-    path = figures.plot_trace(hallway_run.trace, tmp_path / "hallway.png")  # type: ignore[operator]
+def test_the_png_has_the_figure_s_size(hallway_run: RunResult, tmp_path: Path) -> None:
+    path = figures.plot_trace(hallway_run.trace, tmp_path / "hallway.png")
     image = matplotlib.image.imread(path)
     height, width = image.shape[:2]
     assert width > 5 * height and height >= figures.AXES_HEIGHT_RANGE[0] * figures.DPI
@@ -147,7 +146,7 @@ def test_the_legend_says_where_echoes_are_drawn_and_the_end_is_marked(
 
 
 def test_a_serial_run_draws_its_odometry_path_alone(
-    hallway_run: RunResult, drawn: list[Any], tmp_path: pytest.TempPathFactory
+    hallway_run: RunResult, drawn: list[Any], tmp_path: Path
 ) -> None:
     trace = hallway_run.trace
     serial = Trace(
@@ -164,5 +163,5 @@ def test_a_serial_run_draws_its_odometry_path_alone(
     assert "true path" not in labels and "odometry" not in labels
     assert "control: Collision Avoidance (client 1)" in labels
     assert _limits(ax) == _expected_limits(HALLWAY)
-    path = figures.plot_trace(serial, tmp_path / "serial.png")  # type: ignore[operator]
+    path = figures.plot_trace(serial, tmp_path / "serial.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

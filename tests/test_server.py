@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+from collections.abc import Callable
 
 import pytest
 from pydantic import ValidationError
@@ -425,9 +426,11 @@ async def test_shutdown_cancels_an_execute_that_hangs() -> None:
         (lambda: ServerConfig(idle_after=-1), "idle_after", "-1"),
     ],
 )
-def test_bad_values_name_the_field_and_the_value(make: object, field: str, value: str) -> None:
+def test_bad_values_name_the_field_and_the_value(
+    make: Callable[[], object], field: str, value: str
+) -> None:
     with pytest.raises(ValidationError) as caught:
-        make()  # type: ignore[operator]
+        make()
     assert field in str(caught.value) and value in str(caught.value)
 
 

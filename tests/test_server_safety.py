@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+from collections.abc import Callable
 
 import pytest
 from pydantic import ValidationError
@@ -24,6 +25,7 @@ from commanding_sensors import (
     RobotLimits,
     Server,
     ServerStopped,
+    Subscription,
     Verdict,
     clock,
 )
@@ -174,8 +176,8 @@ async def test_subscriptions_end_even_when_the_final_stop_raises() -> None:
     robot = RecordingRobot()
     records: list[object] = []
 
-    async def read(stream: object) -> None:
-        async for record in stream:  # type: ignore[attr-defined]
+    async def read(stream: Subscription) -> None:
+        async for record in stream:
             records.append(record)
 
     with pytest.raises(RobotError):
@@ -305,13 +307,13 @@ def test_a_number_must_be_a_number(value: object) -> None:
     ],
 )
 async def test_what_the_robot_cannot_do_is_refused_at_submit(
-    command: object, field: str, value: str
+    command: Callable[[], Command], field: str, value: str
 ) -> None:
     robot = RecordingRobot(limits=RobotLimits(max_speed=1.0, max_angular=1.5, min_turn=0.01))
     async with Server(robot) as server:
         client = server.connect("a")
         with pytest.raises(CommandOutOfLimits) as caught:
-            client.submit_nowait(command())  # type: ignore[operator]
+            client.submit_nowait(command())
         assert server.pending_count == 0
     message = str(caught.value)
     assert f"{field} = {value}" in message and "this robot takes" in message

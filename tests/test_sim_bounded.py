@@ -44,7 +44,8 @@ def test_a_long_run_keeps_its_structures_bounded() -> None:
     late = seen[len(seen) // 2 :]
     for size in late:
         assert size["telemetry"] == TELEMETRY_LIMIT
-        assert size["history"] <= parts.robot._history.maxlen  # type: ignore[operator]
+        assert parts.robot._history.maxlen is not None
+        assert size["history"] <= parts.robot._history.maxlen
         assert size["subscribers"] == 2
         assert size["decisions"] <= parts.server.config.history_size
         assert size["timers"] <= 8 and size["tasks"] == late[0]["tasks"]

@@ -11,6 +11,7 @@ import pytest
 
 from commanding_sensors import Command, Motion, Robot, clock
 from commanding_sensors.sim import (
+    CollisionRecord,
     DriveConfig,
     SimConfig,
     SimulatedRobot,
@@ -137,7 +138,8 @@ def test_contact_stops_the_body_presses_bumpers_and_is_recorded() -> None:
 
     robot = clock.run(main())
     (collision,) = robot.telemetry.of_kind("collision")
-    assert collision.walls == ("walls[4]",)  # type: ignore[union-attr]
+    assert isinstance(collision, CollisionRecord)
+    assert collision.walls == ("walls[4]",)
     assert 7.0 < collision.time < 9.0
 
 
