@@ -97,10 +97,11 @@ async def play(script: list[tuple[object, ...]], turns: int, seed: int) -> None:
                 case ("submit", int(i), priority, str(kind), ttl):
                     base = make_command(kind, n)
                     command = base.model_copy(update={"ttl": ttl}) if ttl else base
+                    assert priority is None or isinstance(priority, int)
                     try:
                         future = clients[i].submit_nowait(
                             command,
-                            priority=priority,  # type: ignore[arg-type]
+                            priority=priority,
                         )
                     except (ClientDisconnected, ServerStopped):
                         continue
