@@ -341,7 +341,7 @@ def test_a_trusted_verdict_is_the_validated_verdict(executed: bool) -> None:
         "decided_at": 1.5,
         "reason": "lost to TURN-LEFT from 1" if executed else "locked at priority 3",
     }
-    made, validated = trusted(Verdict, dict(values)), Verdict(**values)  # type: ignore[arg-type]
+    made, validated = trusted(Verdict, dict(values)), Verdict(**values)
     assert made == validated
     assert made.model_dump_json() == validated.model_dump_json()
     assert made.model_fields_set == validated.model_fields_set
