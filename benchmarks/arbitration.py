@@ -20,29 +20,18 @@ from __future__ import annotations
 
 import asyncio
 import gc
-import json
 import logging
-import os
 import random
-import statistics
 import sys
 import time
 
+from benchmarks.common import emit, percentile, resident_bytes
 from commanding_sensors import Command, RecordingRobot, Server
 
 GAP = 0.002  # s: each client waits uniform(0, GAP) between two submissions
 LATENCY_SAMPLES = 20_000
 FLOOD_SECONDS = 2.0
 MEMORY_COMMANDS = 1_000_000
-
-
-def percentile(values: list[float], q: float) -> float:
-    return statistics.quantiles(values, n=100, method="inclusive")[int(q) - 1]
-
-
-def rss_bytes() -> int:
-    with open("/proc/self/statm") as statm:
-        return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
 class TimingRobot(RecordingRobot):
@@ -130,7 +119,7 @@ async def flood(clients: int, seconds: float, commands: int | None = None) -> di
                 submitted += 1
                 if commands is not None and submitted == commands // 10:
                     gc.collect()
-                    memory["after_warmup"] = rss_bytes()
+                    memory["after_warmup"] = resident_bytes()
                 await client.submit(command)
                 robot.reached.clear()
 
@@ -144,7 +133,7 @@ async def flood(clients: int, seconds: float, commands: int | None = None) -> di
     result = {"decisions_per_s": decisions / elapsed, "commands_per_s": submitted / elapsed}
     if commands is not None:
         gc.collect()
-        result["memory_growth_mb"] = (rss_bytes() - memory["after_warmup"]) / 1e6
+        result["memory_growth_mb"] = (resident_bytes() - memory["after_warmup"]) / 1e6
         result["commands"] = submitted
     return result
 
@@ -185,14 +174,6 @@ async def main() -> dict[str, object]:
     return report
 
 
-def round_floats(value: object) -> object:
-    if isinstance(value, float):
-        return round(value, 2)
-    if isinstance(value, dict):
-        return {k: round_floats(v) for k, v in value.items()}
-    return value
-
-
 if __name__ == "__main__":
-    print(json.dumps(round_floats(asyncio.run(main()))))
+    emit(asyncio.run(main()))
     sys.exit(0)

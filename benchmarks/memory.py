@@ -24,8 +24,6 @@ import gc
 import json
 import logging
 import math
-import os
-import resource
 import sys
 import time
 from collections.abc import Callable
@@ -34,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.common import resident_bytes
 from commanding_sensors import clock
 from commanding_sensors.clients import CollisionAvoidance, Navigator
 from commanding_sensors.sensing import SensorHub
@@ -47,16 +46,6 @@ WIDTH = 2.4  # m, the hallway's width (as experiment 1 configures collision avoi
 END_X = 27.5  # m: the far room; the robot goes back to the start from there
 TELEMETRY_LIMIT = 1000
 WARM_UP = 1000.0  # robot-seconds before the growth is measured
-
-
-def resident_bytes() -> int:
-    """The process's resident memory now (Linux), else its peak so far."""
-    try:
-        pages = int(Path("/proc/self/statm").read_text().split()[1])
-        return pages * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, IndexError):
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        return peak if sys.platform == "darwin" else peak * 1024
 
 
 @dataclass(frozen=True)

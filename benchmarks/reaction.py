@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import asyncio
 import json
-import math
 import time
 
+from benchmarks.common import percentile
 from commanding_sensors import Command, CommandName, Motion, Pose, RobotState, Server, SonarScan
 from commanding_sensors.clients import AvoidanceConfig, CollisionAvoidance, Navigator
 from commanding_sensors.robot import SONAR_COUNT
@@ -73,11 +73,6 @@ class ScriptedRobot(RecordingRobot):
                 if len(self.latencies) >= WARM_UP + SAMPLES:
                     self.enough.set()
         await super().execute(command)
-
-
-def percentile(values: list[float], q: float) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, math.ceil(q / 100 * len(ordered)) - 1)]
 
 
 async def measure(clients: int) -> dict[str, float]:

@@ -23,23 +23,18 @@ from __future__ import annotations
 
 import asyncio
 import io
-import json
 import logging
 import math
-import statistics
 import sys
 import time
 
+from benchmarks.common import emit, percentile
 from commanding_sensors import Command, RecordingRobot, Server
 
 SIZES = (0, 1_000, 100_000)
 TRIALS = {0: 300, 1_000: 300, 100_000: 40}
 WARMUP = 5
 CHURN = 100_000
-
-
-def percentile(values: list[float], q: int) -> float:
-    return statistics.quantiles(values, n=100, method="inclusive")[q - 1]
 
 
 async def trials(pending: int, count: int) -> list[float]:
@@ -107,14 +102,6 @@ async def main() -> dict[str, object]:
     return report
 
 
-def round_floats(value: object) -> object:
-    if isinstance(value, float):
-        return round(value, 2)
-    if isinstance(value, dict):
-        return {k: round_floats(v) for k, v in value.items()}
-    return value
-
-
 if __name__ == "__main__":
-    print(json.dumps(round_floats(asyncio.run(main()))))
+    emit(asyncio.run(main()))
     sys.exit(0)
