@@ -1,6 +1,6 @@
 """Resident memory over a long virtual run: growth per robot-second after warm-up.
 
-Experiment 1's parts as :mod:`commanding_sensors.runner` wires them: a simulated
+Experiment 1's parts as :mod:`commanding_sensors.tooling.runner` wires them: a simulated
 robot (sonar noise on, a bounded :class:`~commanding_sensors.sim.Telemetry`), the
 server, the sensing hub, collision avoidance and the navigator, in the hallway.
 Whenever the robot reaches the hallway's far room it is put back at the start,

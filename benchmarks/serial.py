@@ -34,9 +34,10 @@ from typing import Any
 from commanding_sensors import Command, RecordingRobot
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import BITS_PER_BYTE, SerialRobot
-from commanding_sensors.serial.emulator import ROBOTS, parse_args, serve
+from commanding_sensors.serial.emulator import serve
 from commanding_sensors.serial.messages import Ack, Execute, Read, Reading, Sonars
 from commanding_sensors.sim import SimulatedRobot
+from commanding_sensors.tooling.emulator import ROBOTS, parse_args
 
 BAUDS = (9600, 115200)
 TARGETS = {9600: 0.10, 115200: 0.50}

@@ -14,8 +14,8 @@ from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
-from .figures import FiguresUnavailable, plot_trace
-from .trace import TraceError, read_trace
+from .tooling.figures import FiguresUnavailable, plot_trace
+from .tooling.trace import TraceError, read_trace
 
 
 def replay(trace_path: Path, plot: Path | None) -> int:

@@ -6,9 +6,9 @@ behind the serial protocol on a new pseudo-terminal; prints the port's path::
 
 ``--experiment`` serves that experiment's world (``--world`` any other);
 ``--keep-pose`` keeps the simulated robot where the last session left it instead
-of putting it back at the start.  See :mod:`commanding_sensors.serial.emulator`."""
+of putting it back at the start.  See :mod:`commanding_sensors.tooling.emulator`."""
 
-from .serial.emulator import main
+from .tooling.emulator import main
 
 if __name__ == "__main__":
     main()

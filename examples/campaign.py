@@ -16,7 +16,7 @@ import sys
 import time
 from collections import defaultdict
 
-from commanding_sensors.runner import Experiment, RunResult, run_sync
+from commanding_sensors.tooling.runner import Experiment, RunResult, run_sync
 
 NAMES = ("experiment1", "experiment2", "experiment3")
 

@@ -19,9 +19,9 @@ from pathlib import Path
 from commanding_sensors.clients import CollisionAvoidance, Navigator
 from commanding_sensors.frames import Reactor
 from commanding_sensors.robot import Pose
-from commanding_sensors.runner import Experiment, RunResult, main
 from commanding_sensors.sensors import ReactionConfig
 from commanding_sensors.sim import World
+from commanding_sensors.tooling.runner import Experiment, RunResult, main
 
 WORLD = Path(__file__).parent / "worlds" / "hallway.toml"
 END_X = 27.5  # m: the far room of the hallway, past the doorway at x = 24

@@ -19,8 +19,8 @@ from pathlib import Path
 from commanding_sensors.clients import CollisionAvoidance, GoalSeeker, Navigator, goal_in_odometry
 from commanding_sensors.frames import Reactor
 from commanding_sensors.robot import Pose
-from commanding_sensors.runner import Experiment, RunResult, main
 from commanding_sensors.sim import World
+from commanding_sensors.tooling.runner import Experiment, RunResult, main
 
 WORLD = Path(__file__).parent / "worlds" / "wall_between.toml"
 REACH = 0.3  # m: how close to the goal counts as reaching it

@@ -18,9 +18,9 @@ from pathlib import Path
 from commanding_sensors.clients import CollisionAvoidance, DoorFinder, Navigator
 from commanding_sensors.frames import Reactor
 from commanding_sensors.robot import Pose
-from commanding_sensors.runner import Experiment, RunResult, main
 from commanding_sensors.sensors import ReactionConfig
 from commanding_sensors.sim import World
+from commanding_sensors.tooling.runner import Experiment, RunResult, main
 
 WORLD = Path(__file__).parent / "worlds" / "two_doors.toml"
 WIDTH = 2.4  # m: the hallway's width, between y = 0 and y = 2.4

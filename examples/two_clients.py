@@ -14,7 +14,7 @@ import logging
 from pathlib import Path
 
 from commanding_sensors import Client, Command, Server, SimulatedRobot, World, clock
-from commanding_sensors.runner import positive_seconds
+from commanding_sensors.tooling.runner import positive_seconds
 
 WORLD = Path(__file__).parent / "worlds" / "wall_between.toml"
 

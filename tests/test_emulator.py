@@ -27,17 +27,12 @@ import pytest
 from commanding_sensors import Command, Motion, Pose, RecordingRobot
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import SerialRobot
-from commanding_sensors.serial.emulator import ROBOTS as FACTORIES
-from commanding_sensors.serial.emulator import (
-    Serving,
-    back_to_start,
-    experiment_world,
-    parse_args,
-    serve,
-)
+from commanding_sensors.serial.emulator import back_to_start, serve
 from commanding_sensors.serial.link import open_link
 from commanding_sensors.serial.messages import Execute, Hello, Read, Reading, Status, Welcome
 from commanding_sensors.sim import SimulatedRobot
+from commanding_sensors.tooling.emulator import ROBOTS as FACTORIES
+from commanding_sensors.tooling.emulator import Serving, experiment_world, parse_args
 
 FAST = {"timeout": 0.2, "backoff": (0.02, 0.2), "connect_timeout": 5.0}
 TIMEOUT = 20.0

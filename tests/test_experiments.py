@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from commanding_sensors import clock
-from commanding_sensors.runner import RunResult, run, run_sync
-from commanding_sensors.trace import read_trace
+from commanding_sensors.tooling.runner import RunResult, run, run_sync
+from commanding_sensors.tooling.trace import read_trace
 from examples import experiment1, experiment2, experiment3
 from examples.__main__ import main as list_examples
 

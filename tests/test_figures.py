@@ -10,13 +10,13 @@ from typing import Any
 import pytest
 
 from commanding_sensors.clients import Navigator
-from commanding_sensors.runner import Experiment, RunResult, run_sync
-from commanding_sensors.trace import Trace
+from commanding_sensors.tooling.runner import Experiment, RunResult, run_sync
+from commanding_sensors.tooling.trace import Trace
 from examples.experiment1 import EXPERIMENT
 from examples.experiment2 import EXPERIMENT as EXPERIMENT2
 
 matplotlib = pytest.importorskip("matplotlib")
-figures = pytest.importorskip("commanding_sensors.figures")
+figures = pytest.importorskip("commanding_sensors.tooling.figures")
 plt = pytest.importorskip("matplotlib.pyplot")
 to_rgba = matplotlib.colors.to_rgba
 

@@ -20,7 +20,8 @@ SENSORS = {"sensors"}
 CLIENTS = {"clients"}
 SIM = {"sim"}
 SERIAL = {"serial"}
-TOOLING = {"runner", "trace", "replay", "figures", "live", "__main__", "emulator", "testing"}
+# The experiment tooling, the top layer: its subpackage and the command-line entry points.
+TOOLING = {"tooling", "__main__", "emulator", "testing"}
 
 ABOVE_MODELS = CORE | SERVER | SENSING | SENSORS | CLIENTS | SIM | SERIAL | TOOLING
 
@@ -43,10 +44,6 @@ FORBIDDEN: dict[str, set[str]] = {
 ALLOWED = {
     # A higher-level controller: it attaches and detaches clients on the hub.
     ("clients.supervisor", "sensing"),
-    # The emulator's command line wires a simulated world behind the serial port
-    # (issue 10 moves it beside the other command-line entry points).
-    ("serial.emulator", "sim"),
-    ("serial.emulator", "testing"),
 }
 
 

@@ -19,8 +19,8 @@ import numpy as np
 
 from commanding_sensors import SimulatedRobot, World, clock
 from commanding_sensors.robot import Pose
-from commanding_sensors.runner import RunResult, run, run_sync
 from commanding_sensors.serial.emulator import serve
+from commanding_sensors.tooling.runner import RunResult, run, run_sync
 from examples import experiment1
 
 # The emulator puts its robot exactly at the start: so does the in-process run here.

@@ -17,12 +17,12 @@ from commanding_sensors import Server, World, clock
 from commanding_sensors.__main__ import main as cli
 from commanding_sensors.clients import Navigator
 from commanding_sensors.frames import Reactor
-from commanding_sensors.replay import ReplayRobot
 from commanding_sensors.robot import BumperState
-from commanding_sensors.runner import Experiment, RunResult, parse_robot, run_sync
 from commanding_sensors.sensing import SensorHub
 from commanding_sensors.server import Decision, Notice
-from commanding_sensors.trace import (
+from commanding_sensors.tooling.replay import ReplayRobot
+from commanding_sensors.tooling.runner import Experiment, RunResult, parse_robot, run_sync
+from commanding_sensors.tooling.trace import (
     TRACE_VERSION,
     Trace,
     TraceEnd,

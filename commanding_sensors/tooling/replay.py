@@ -17,8 +17,8 @@ import bisect
 from collections import deque
 from typing import Any, TypeVar
 
-from .commands import Command
-from .robot import (
+from ..commands import Command
+from ..robot import (
     BumperState,
     InfraredScan,
     RobotError,

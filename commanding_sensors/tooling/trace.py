@@ -23,11 +23,11 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from .commands import Command, Verdict
-from .robot import BumperState, InfraredScan, Robot, RobotLimits, RobotState, SonarScan
-from .server import Decision, Notice
-from .sim.telemetry import CollisionRecord, CommandRecord, PlacedRecord, PoseRecord
-from .sim.world import WorldFile
+from ..commands import Command, Verdict
+from ..robot import BumperState, InfraredScan, Robot, RobotLimits, RobotState, SonarScan
+from ..server import Decision, Notice
+from ..sim.telemetry import CollisionRecord, CommandRecord, PlacedRecord, PoseRecord
+from ..sim.world import WorldFile
 
 __all__ = [
     "TRACE_VERSION",
@@ -230,7 +230,7 @@ class TracingRobot:
     and replayed.  Every state, sonar and infrared reading is kept; the bumpers are a
     state read many times a second (the sensing task's bumper watch), so a bumper
     reading is kept only when it differs from the one before (the first always):
-    :class:`~commanding_sensors.replay.ReplayRobot` answers with the latest.
+    :class:`~commanding_sensors.tooling.replay.ReplayRobot` answers with the latest.
     Everything else passes straight through."""
 
     def __init__(self, robot: Robot) -> None:

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from .robot import sonar_angles
-from .sim.world import World
+from ..robot import sonar_angles
+from ..sim.world import World
 from .trace import Trace
 
 __all__ = [

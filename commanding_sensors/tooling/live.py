@@ -16,9 +16,9 @@ import os
 from collections.abc import Callable
 from typing import Any
 
+from ..robot import Pose, SonarScan, sonar_angles
+from ..sim.world import World
 from .figures import RING_RADIUS
-from .robot import Pose, SonarScan, sonar_angles
-from .sim.world import World
 
 __all__ = ["LiveView", "live_view_unavailable", "open_live_view"]
 

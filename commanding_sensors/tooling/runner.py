@@ -31,21 +31,21 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel
 
-from . import clock
-from .commands import Outcome, Verdict
+from .. import clock
+from ..commands import Outcome, Verdict
+from ..frames import Reactor
+from ..robot import Pose, Robot, RobotError
+from ..sensing import SensorHub
+from ..server import Server, ServerRecord, Subscription
+from ..sim import SimConfig, SimulatedRobot, World, WorldError
+from ..sim.sensors import SonarConfig
 from .figures import FiguresUnavailable, plot_trace
-from .frames import Reactor
 from .live import LiveView, open_live_view
-from .robot import Pose, Robot, RobotError
-from .sensing import SensorHub
-from .server import Server, ServerRecord, Subscription
-from .sim import SimConfig, SimulatedRobot, World, WorldError
-from .sim.sensors import SonarConfig
 from .trace import ClientEntry, Trace, TraceEnd, TraceHeader, TracingRobot, write_trace
 
 __all__ = ["Experiment", "RunResult", "main", "run", "run_sync"]
 
-logger = logging.getLogger("commanding_sensors.runner")
+logger = logging.getLogger("commanding_sensors.tooling.runner")
 
 
 @dataclass(frozen=True)
@@ -220,7 +220,7 @@ async def run(
     if kind == "sim":
         low_level = sim
     else:
-        from .serial import SerialRobot
+        from ..serial import SerialRobot
 
         assert port is not None
         low_level = SerialRobot(port, baud)
