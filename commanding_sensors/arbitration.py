@@ -30,6 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .commands import Command, Outcome, Priority
 from .decision import Choice, decide, refuses
+from .errors import CommandingSensorsError
 
 __all__ = [
     "Answer",
@@ -48,15 +49,15 @@ __all__ = [
 ]
 
 
-class ServerStopped(RuntimeError):
+class ServerStopped(CommandingSensorsError, RuntimeError):
     """The server is not running (not started yet, or stopped): nothing can be submitted."""
 
 
-class ClientDisconnected(RuntimeError):
+class ClientDisconnected(CommandingSensorsError, RuntimeError):
     """This client was disconnected from the server."""
 
 
-class UnknownClient(KeyError):
+class UnknownClient(CommandingSensorsError, KeyError):
     """No client of that name is connected."""
 
     def __str__(self) -> str:

@@ -19,6 +19,7 @@ from typing import Literal, NamedTuple, Protocol, runtime_checkable
 from pydantic import BaseModel, ConfigDict, Field
 
 from .commands import Command, CommandName
+from .errors import CommandingSensorsError
 
 SONAR_COUNT = 24
 SONAR_SPACING_DEG = 15.0
@@ -107,7 +108,7 @@ class BumperState(BaseModel):
         return any(self.pressed)
 
 
-class CommandOutOfLimits(ValueError):
+class CommandOutOfLimits(CommandingSensorsError, ValueError):
     """A command asks for what this robot cannot do (too fast, a turn too small or
     too large for it).  Raised by :meth:`RobotLimits.check`, so the server refuses it
     at ``submit``; the message names the field, the value and the limit."""
@@ -152,7 +153,7 @@ def _out_of_limits(name: CommandName, field: str, value: float, limit: str) -> N
     raise CommandOutOfLimits(f"{name} {field} = {value!r}: this robot takes {limit}")
 
 
-class RobotError(Exception):
+class RobotError(CommandingSensorsError):
     """The low-level controller could not do what it was asked (link down, refused)."""
 
 

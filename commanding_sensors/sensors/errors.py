@@ -9,32 +9,21 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from ..errors import CommandingSensorsError
+from ..errors import explain as describe
+
 __all__ = ["ConfigError", "explain", "read_toml"]
 
 
-class ConfigError(ValueError):
+class ConfigError(CommandingSensorsError, ValueError):
     """A decision table, a logical sensor or a threshold is not valid; the message
     names the source, the entry and the field."""
-
-
-def _where(loc: tuple[int | str, ...]) -> str:
-    out = ""
-    for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
-    return out or "(top level)"
 
 
 def explain(source: str, error: ValidationError) -> ConfigError:
     """A :class:`ConfigError` listing each of pydantic's complaints as
     ``source: entry ..., field ...: message (got value)``."""
-    lines = []
-    for item in error.errors():
-        loc = tuple(item["loc"])
-        entry = _where(loc[:1]) if loc else "(top level)"
-        got = f" (got {item['input']!r})" if item["type"] != "missing" else ""
-        field = f", field {_where(loc[1:])}" if len(loc) > 1 else ""
-        lines.append(f"{source}: entry {entry}{field}: {item['msg']}{got}")
-    return ConfigError("\n".join(lines))
+    return ConfigError(describe(source, error))
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

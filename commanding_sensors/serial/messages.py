@@ -33,6 +33,7 @@ from typing import Protocol
 from pydantic import ValidationError
 
 from ..commands import Command, CommandName
+from ..errors import CommandingSensorsError
 from ..robot import Motion, Pose, RobotLimits
 
 VERSION = 2
@@ -40,7 +41,7 @@ VERSION = 2
 carries the driver's session id; ``ERROR TOO_OLD``)."""
 
 
-class ProtocolError(Exception):
+class ProtocolError(CommandingSensorsError):
     """A peer sent something this message set cannot accept; the message says what."""
 
 

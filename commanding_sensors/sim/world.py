@@ -41,6 +41,7 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, Strict, StrictBool, StrictStr, ValidationError
 
+from ..errors import CommandingSensorsError, explain
 from ..robot import Pose
 from .geometry import (
     FloatArray,
@@ -63,7 +64,7 @@ DOOR_TOLERANCE = 0.01
 """A door's centre must lie within this distance (m) of the wall it is set in."""
 
 
-class WorldError(ValueError):
+class WorldError(CommandingSensorsError, ValueError):
     """A world file (or a pose in a world) is not valid; the message says where."""
 
 
@@ -123,25 +124,8 @@ class WorldFile(BaseModel):
     doors: list[DoorEntry] = []
 
 
-def _where(loc: tuple[int | str, ...]) -> str:
-    out = ""
-    for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else part)
-    return out or "(top level)"
-
-
 def _explain(source: str, error: ValidationError) -> WorldError:
-    lines = []
-    for item in error.errors():
-        loc = item["loc"]
-        entry = ""
-        if len(loc) >= 2:  # walls[2] in a list of entries, start in a table
-            entry = _where(tuple(loc[:2]) if isinstance(loc[1], int) else tuple(loc[:1]))
-        where = _where(tuple(loc))
-        got = f" (got {item['input']!r})" if item["type"] != "missing" else ""
-        head = f"entry {entry}, field {where}" if entry else f"field {where}"
-        lines.append(f"{source}: {head}: {item['msg']}{got}")
-    return WorldError("\n".join(lines))
+    return WorldError(explain(source, error, whole_path=True))
 
 
 class Door:

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import CommandingSensorsError
 from ..robot import sonar_angles
 from ..sim.world import World
 from .trace import Trace
@@ -59,7 +60,7 @@ AXES_WIDTH_MAX = 18.0  # in: a longer world gets a little thinner than the least
 LEGEND_WIDTH = 3.2  # in
 
 
-class FiguresUnavailable(RuntimeError):
+class FiguresUnavailable(CommandingSensorsError, RuntimeError):
     """matplotlib is not installed."""
 
 

@@ -24,6 +24,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from ..commands import Command, Verdict
+from ..errors import CommandingSensorsError, where
 from ..robot import BumperState, InfraredScan, Robot, RobotLimits, RobotState, SonarScan
 from ..server import Decision, Notice
 from ..sim.telemetry import CollisionRecord, CommandRecord, PlacedRecord, PoseRecord
@@ -133,7 +134,7 @@ class Trace:
         return [(v.client, v.command) for v in self.verdicts if v.outcome == "accepted"]
 
 
-class TraceError(ValueError):
+class TraceError(CommandingSensorsError, ValueError):
     """A trace line is not a valid record.  ``line`` is its number (from 1);
     ``trace`` holds the records of the lines before it."""
 
@@ -172,8 +173,8 @@ _BINARY = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f]")
 def _why(error: ValidationError | ValueError) -> str:
     if isinstance(error, ValidationError):
         first = error.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "record"
-        return f"not a valid record: {where}: {first['msg']}"
+        at = where(tuple(first["loc"])) if first["loc"] else "record"
+        return f"not a valid record: {at}: {first['msg']}"
     return f"not valid JSON: {error}"
 
 
