@@ -35,10 +35,10 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from ..body import RING_RADIUS
 from ..commands import Command
 from ..frames import Frame
 from ..robot import SONAR_COUNT, Motion, Pose, SonarScan, sonar_angles
-from ..sensors.sonar import RING_RADIUS
 
 __all__ = ["PRIORITY", "Door", "DoorFinder", "DoorFinderConfig", "GapDetector"]
 

@@ -36,6 +36,7 @@ from typing import Annotated, Any, Self
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from ..body import RING_RADIUS
 from ..frames import Frame
 from ..robot import INFRARED_COUNT, SONAR_COUNT, Pose
 from .errors import explain, read_toml
@@ -50,7 +51,6 @@ __all__ = [
     "SonarLogicalSensor",
 ]
 
-RING_RADIUS = 0.25
 """m from the body's centre to the sonar ring (the simulated LABMATE's)"""
 CLOSE = "c"
 FAR = "f"

@@ -16,6 +16,7 @@ import logging
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 
+from ..body import BUMPER_COUNT
 from ..commands import Command, CommandName
 from ..robot import INFRARED_COUNT, SONAR_COUNT, Robot, RobotError
 from .codec import Codec, Malformed
@@ -43,7 +44,6 @@ from .session import Deduplicator, Ticket, Verdict
 
 log = logging.getLogger(__name__)
 
-BUMPER_COUNT = 8
 
 OnSession = Callable[[], Awaitable[None]]
 

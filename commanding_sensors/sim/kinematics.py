@@ -15,6 +15,7 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from ..body import BODY_LENGTH, BODY_WIDTH
 from ..robot import Pose
 
 Positive = Annotated[float, Field(gt=0)]
@@ -27,8 +28,8 @@ class DriveConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    length: Positive = 0.70
-    width: Positive = 0.60
+    length: Positive = BODY_LENGTH
+    width: Positive = BODY_WIDTH
     max_linear: Positive = 1.0
     """m/s"""
     max_angular: Positive = 1.5

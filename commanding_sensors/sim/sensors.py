@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from ..body import BUMPER_COUNT, RING_RADIUS
 from ..robot import INFRARED_COUNT, SONAR_COUNT, sonar_angles
 from .geometry import (
     Candidates,
@@ -42,7 +43,6 @@ _CONFIG = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 
-BUMPER_COUNT = 8
 
 _RING_TRAVEL = 0.5
 """m: how far the body may move while the ring fires (the scan culls segments
@@ -64,7 +64,7 @@ class SonarConfig(BaseModel):
     """standard deviation relative to the reading; 0 turns noise off"""
     specular: bool = True
     critical_angle_deg: Annotated[float, Field(gt=0, le=90)] = 40.0
-    ring_radius: NonNegative = 0.25
+    ring_radius: NonNegative = RING_RADIUS
     fire_interval: NonNegative = 0.0125
     """seconds between two sonars firing: the ring takes 24 times this (0.3 s)"""
 

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ..body import RING_RADIUS, to_world
 from ..errors import CommandingSensorsError
 from ..robot import sonar_angles
 from ..sim.world import World
@@ -40,7 +41,6 @@ __all__ = [
 ]
 
 HOW_TO_GET_FIGURES = 'figures need matplotlib: pip install -e ".[plot]"'
-RING_RADIUS = 0.25  # m, where the simulated sonars sit (SonarConfig.ring_radius)
 MARGIN = 0.5  # m around the walls and paths
 CLIENT_COLOURS = (
     "tab:red",
@@ -82,14 +82,6 @@ def _pyplot() -> Any:
     return plt
 
 
-def _to_world(odo: np.ndarray, start: tuple[float, float, float]) -> np.ndarray:
-    x0, y0, h0 = start
-    c, s = math.cos(h0), math.sin(h0)
-    return np.column_stack(
-        (x0 + c * odo[:, 0] - s * odo[:, 1], y0 + s * odo[:, 0] + c * odo[:, 1], h0 + odo[:, 2])
-    )
-
-
 def _true_poses(trace: Trace) -> tuple[np.ndarray, np.ndarray]:
     """Times and poses of the robot: the truth on the simulator; for a trace without
     it (a serial robot), the odometry of the state readings in the world frame."""
@@ -107,14 +99,14 @@ def _true_poses(trace: Trace) -> tuple[np.ndarray, np.ndarray]:
         if world
         else (0.0, 0.0, 0.0)
     )
-    return times, _to_world(odo, start)
+    return times, to_world(start, odo)
 
 
 def world_frame_odometry(trace: Trace, world: World) -> np.ndarray:
     """The odometry path as ``(x, y)`` rows in the world frame (odometry starts at
     the origin of the start pose)."""
     odo = np.array([p.odometry for p in trace.of_kind("pose")], dtype=float).reshape(-1, 3)
-    return _to_world(odo, world.start)[:, :2]
+    return to_world(world.start, odo)[:, :2]
 
 
 def echo_points(trace: Trace) -> np.ndarray:

@@ -16,9 +16,9 @@ import os
 from collections.abc import Callable
 from typing import Any
 
+from ..body import BODY_LENGTH, BODY_WIDTH, RING_RADIUS, to_world
 from ..robot import Pose, SonarScan, sonar_angles
 from ..sim.world import World
-from .figures import RING_RADIUS
 
 __all__ = ["LiveView", "live_view_unavailable", "open_live_view"]
 
@@ -32,6 +32,11 @@ def live_view_unavailable() -> str | None:
     except ImportError:
         return 'no matplotlib (pip install -e ".[plot]")'
     return None
+
+
+_HX, _HY = BODY_LENGTH / 2, BODY_WIDTH / 2
+_OUTLINE = [(_HX, _HY), (-_HX, _HY), (-_HX, -_HY), (_HX, -_HY), (_HX, _HY), (_HX + 0.15, 0.0)]
+"""The body seen from above, in its own frame, with a nose that shows its heading."""
 
 
 class LiveView:
@@ -57,11 +62,8 @@ class LiveView:
         self._xs.append(x)
         self._ys.append(y)
         self._trail.set_data(self._xs, self._ys)
-        corners = [(0.35, 0.3), (-0.35, 0.3), (-0.35, -0.3), (0.35, -0.3), (0.35, 0.3), (0.5, 0)]
-        c, s = math.cos(heading), math.sin(heading)
-        self._body.set_data(
-            [x + c * u - s * v for u, v in corners], [y + s * u + c * v for u, v in corners]
-        )
+        outline = to_world(pose, _OUTLINE)
+        self._body.set_data(outline[:, 0], outline[:, 1])
         if scan is not None:
             points = [
                 (

@@ -32,6 +32,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from .. import clock
+from ..body import to_world, to_world_pose
 from ..commands import Outcome, Verdict
 from ..frames import Reactor
 from ..robot import Pose, Robot, RobotError
@@ -115,7 +116,8 @@ class RunResult:
     @property
     def odometry_path(self) -> list[Pose]:
         """The odometry of every state reading, in the world frame."""
-        return [to_world(self.world.start, s.pose) for s in self.trace.of_kind("state")]
+        poses = [s.pose for s in self.trace.of_kind("state")]
+        return [Pose(*p) for p in to_world(self.world.start, np.reshape(poses, (-1, 3))).tolist()]
 
     @property
     def path(self) -> list[Pose]:
@@ -159,14 +161,6 @@ class RunResult:
             if loser_id is None or any(s.client_id == loser_id for s in decision.losers):
                 return True
         return False
-
-
-def to_world(start: Pose, odometry: Pose) -> Pose:
-    """An odometry pose in the world frame: the robot believes it started at ``start``."""
-    x0, y0, h0 = start
-    x, y, h = odometry
-    c, s = math.cos(h0), math.sin(h0)
-    return Pose(x0 + c * x - s * y, y0 + s * x + c * y, h0 + h)
 
 
 def jittered(start: Pose, seed: int, jitter: tuple[float, float]) -> Pose:
@@ -283,7 +277,9 @@ async def run(
                 finished = experiment.finished
                 if finished is not None:
                     pose = (
-                        sim.true_pose if kind == "sim" else to_world(world.start, _odometry(server))
+                        sim.true_pose
+                        if kind == "sim"
+                        else to_world_pose(world.start, _odometry(server))
                     )
                     if finished(pose, reactors):
                         reason = "finished"
