@@ -16,8 +16,8 @@ from commanding_sensors.sim import (
     SimulatedRobot,
     World,
     WorldError,
-    parse_jsonl,
 )
+from commanding_sensors.tooling.trace import parse_jsonl, to_jsonl
 
 WORLDS = Path(__file__).resolve().parent.parent / "examples" / "worlds"
 HALLWAY = World.from_toml(WORLDS / "hallway.toml")
@@ -171,7 +171,7 @@ def test_same_seed_same_run_bit_for_bit() -> None:
     for seed in (7, 7, 8):
         robot = SimulatedRobot(HALLWAY, seed=seed)
         clock.run(scripted(robot))
-        runs.append(robot.telemetry.to_jsonl())
+        runs.append(to_jsonl(robot.telemetry.records))
     assert runs[0] == runs[1]
     assert runs[0] != runs[2]
 
@@ -181,7 +181,7 @@ def test_telemetry_round_trips_through_json_lines() -> None:
     clock.run(scripted(robot))
     kinds = {r.kind for r in robot.telemetry.records}
     assert {"pose", "command", "sonar", "infrared"} <= kinds
-    assert parse_jsonl(robot.telemetry.to_jsonl()) == list(robot.telemetry.records)
+    assert parse_jsonl(to_jsonl(robot.telemetry.records)) == list(robot.telemetry.records)
 
 
 def test_fast_mode_on_a_plain_loop_says_to_use_the_clock_runner() -> None:

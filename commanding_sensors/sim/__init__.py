@@ -12,7 +12,6 @@ from .telemetry import (
     PoseRecord,
     Record,
     Telemetry,
-    parse_jsonl,
 )
 from .world import Door, World, WorldError
 
@@ -32,5 +31,4 @@ __all__ = [
     "Telemetry",
     "World",
     "WorldError",
-    "parse_jsonl",
 ]

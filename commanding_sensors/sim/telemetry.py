@@ -1,19 +1,20 @@
 """What the simulator records: the truth beside what the robot believes.
 
 Every record is a frozen pydantic model with a ``kind`` literal and a ``time``
-(the event loop's clock), so a run is a list of records that serialises to JSON
-lines and parses back (:func:`parse_jsonl`).  The sensor readings are recorded as
-the very :mod:`~commanding_sensors.robot` models the clients received.
+(the event loop's clock).  The sensor readings are recorded as the very
+:mod:`~commanding_sensors.robot` models the clients received.  They are all
+members of the one record union, :data:`commanding_sensors.tooling.trace.TraceRecord`,
+and are written and read as JSON lines by the trace's one reader and writer
+(:func:`~commanding_sensors.tooling.trace.to_jsonl`,
+:func:`~commanding_sensors.tooling.trace.parse_jsonl`).
 """
 
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable
-from pathlib import Path
-from typing import Annotated, Literal
+from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+from pydantic import BaseModel, ConfigDict
 
 from ..commands import Command
 from ..robot import BumperState, InfraredScan, Motion, Pose, RobotState, SonarScan
@@ -65,7 +66,7 @@ class PlacedRecord(BaseModel):
     true_pose: Pose
 
 
-Record = Annotated[
+Record = (
     PoseRecord
     | CommandRecord
     | CollisionRecord
@@ -73,10 +74,9 @@ Record = Annotated[
     | RobotState
     | SonarScan
     | InfraredScan
-    | BumperState,
-    Field(discriminator="kind"),
-]
-_RECORDS: TypeAdapter[Record] = TypeAdapter(Record)
+    | BumperState
+)
+"""What a simulated robot records (a type for the checker; parsing is the trace's)."""
 
 
 class Telemetry:
@@ -109,16 +109,3 @@ class Telemetry:
 
     def of_kind(self, kind: str) -> list[Record]:
         return [r for r in self.records if r.kind == kind]
-
-    def to_jsonl(self) -> str:
-        return "".join(r.model_dump_json() + "\n" for r in self.records)
-
-    def write_jsonl(self, path: str | Path) -> None:
-        Path(path).write_text(self.to_jsonl(), encoding="utf-8")
-
-
-def parse_jsonl(lines: str | Iterable[str]) -> list[Record]:
-    """Records back from JSON lines (as :meth:`Telemetry.to_jsonl` wrote them)."""
-    if isinstance(lines, str):
-        lines = lines.splitlines()
-    return [_RECORDS.validate_json(line) for line in lines if line.strip()]

@@ -39,7 +39,10 @@ __all__ = [
     "TraceHeader",
     "TraceRecord",
     "TracingRobot",
+    "parse_jsonl",
+    "parse_record",
     "read_trace",
+    "to_jsonl",
     "write_trace",
 ]
 
@@ -145,6 +148,25 @@ class TraceError(CommandingSensorsError, ValueError):
         self.trace = trace
 
 
+def to_jsonl(records: Iterable[BaseModel]) -> str:
+    """Records as JSON lines, one a line: the one writer of every trace line."""
+    return "".join(record.model_dump_json() + "\n" for record in records)
+
+
+def parse_record(line: str | bytes) -> TraceRecord:
+    """One JSON line back as its record (any :data:`TraceRecord`): the one reader of
+    every trace line; raises pydantic's ``ValidationError``."""
+    return _RECORD.validate_json(line)
+
+
+def parse_jsonl(lines: str | Iterable[str]) -> list[TraceRecord]:
+    """Records back from JSON lines (as :func:`to_jsonl` wrote them), blank lines
+    skipped; the first bad line raises pydantic's ``ValidationError``."""
+    if isinstance(lines, str):
+        lines = lines.splitlines()
+    return [parse_record(line) for line in lines if line.strip()]
+
+
 def write_trace(
     path: str | Path,
     header: TraceHeader,
@@ -156,13 +178,13 @@ def write_trace(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", encoding="utf-8") as out:
-        out.write(header.model_dump_json() + "\n")
+        out.write(to_jsonl([header]))
         for record in records:
             if isinstance(record, TraceEnd):
                 raise ValueError("the end record goes in write_trace's end, not its records")
-            out.write(record.model_dump_json() + "\n")
+            out.write(to_jsonl([record]))
         if end is not None:
-            out.write(end.model_dump_json() + "\n")
+            out.write(to_jsonl([end]))
     return path
 
 
@@ -202,7 +224,7 @@ def read_trace(path: str | Path) -> Trace:
                 continue
             try:
                 json.loads(line)  # a clearer message for a cut line than pydantic's
-                record = _RECORD.validate_json(line)
+                record = parse_record(line)
             except (ValidationError, ValueError) as error:
                 raise bad(number, _why(error)) from None
             if isinstance(record, TraceHeader):
