@@ -28,7 +28,8 @@ import statistics
 import sys
 import time
 
-from commanding_sensors import Command, RecordingRobot, Server
+from commanding_sensors import Command, Server
+from commanding_sensors.testing import RecordingRobot
 
 GAP = 0.002  # s: each client waits uniform(0, GAP) between two submissions
 LATENCY_SAMPLES = 20_000

@@ -30,7 +30,8 @@ import statistics
 import sys
 import time
 
-from commanding_sensors import Command, RecordingRobot, Server
+from commanding_sensors import Command, Server
+from commanding_sensors.testing import RecordingRobot
 
 SIZES = (0, 1_000, 100_000)
 TRIALS = {0: 300, 1_000: 300, 100_000: 40}

@@ -31,12 +31,13 @@ import time
 from collections.abc import Awaitable, Callable
 from typing import Any
 
-from commanding_sensors import Command, RecordingRobot
+from commanding_sensors import Command
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import BITS_PER_BYTE, SerialRobot
 from commanding_sensors.serial.emulator import serve
 from commanding_sensors.serial.messages import Ack, Execute, Read, Reading, Sonars
 from commanding_sensors.sim import SimulatedRobot
+from commanding_sensors.testing import RecordingRobot
 from commanding_sensors.tooling.emulator import ROBOTS, parse_args
 
 BAUDS = (9600, 115200)

@@ -1,7 +1,15 @@
 """commanding-sensors: sensors that command, a server that arbitrates by priority,
 and one robot interface for a simulated or a real LABMATE-like base.
 
-The public surface, in the paper's words:
+``__all__`` is the public API, by one rule: **what a program uses to build
+controllers and run them on a robot** — what it constructs or implements, what
+it is given back, what it catches — re-exported from the layer below the tooling
+that defines it.  Nothing else is here: the experiment tooling
+(:mod:`commanding_sensors.tooling`: runner, traces, replay, figures), the test
+doubles (:mod:`commanding_sensors.testing`), the parts' finer configuration and
+the internals of a layer (the arbitration core, the decision function, codecs and
+kernels) are imported from their modules.  Importing the package imports neither
+the tooling nor matplotlib.  In the paper's words:
 
 - :class:`Command`, :class:`Verdict`, :class:`Outcome`: what clients ask, what they hear back;
 - :class:`Server`, :class:`Client`, :class:`EmergencyExit`, :class:`Lock`: the multiplexer;
@@ -12,6 +20,7 @@ The public surface, in the paper's words:
   :class:`DoorFinder`, and a :class:`Supervisor` that switches them;
 - :class:`Robot`: the low-level controller's interface, implemented by
   :class:`SimulatedRobot` (in-process) and :class:`SerialRobot` (RS-232);
+- :class:`CommandingSensorsError`: the base of every exception the library raises;
 - :mod:`commanding_sensors.clock`: real time or fast virtual time.
 """
 
@@ -27,7 +36,7 @@ from .clients import (
     goal_in_odometry,
 )
 from .commands import Command, CommandName, Outcome, Priority, Submission, Verdict
-from .decision import Choice, decide
+from .errors import CommandingSensorsError
 from .frames import Frame, Reactor
 from .robot import (
     BumperState,
@@ -69,11 +78,9 @@ from .server import (
     UnknownClient,
 )
 from .sim import SimConfig, SimulatedRobot, Telemetry, World, WorldError
-from .testing import RecordingRobot
 
 __all__ = [
     "BumperState",
-    "Choice",
     "Client",
     "ClientDisconnected",
     "CollisionAvoidance",
@@ -81,6 +88,7 @@ __all__ = [
     "CommandName",
     "CommandOutOfLimits",
     "CommandingSensor",
+    "CommandingSensorsError",
     "ConfigError",
     "Control",
     "Decision",
@@ -106,7 +114,6 @@ __all__ = [
     "Priority",
     "ReactionConfig",
     "Reactor",
-    "RecordingRobot",
     "Robot",
     "RobotError",
     "RobotLimits",
@@ -129,7 +136,6 @@ __all__ = [
     "World",
     "WorldError",
     "clock",
-    "decide",
     "goal_in_odometry",
     "sonar_angles",
 ]

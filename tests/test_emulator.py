@@ -24,13 +24,14 @@ from typing import Any
 
 import pytest
 
-from commanding_sensors import Command, Motion, Pose, RecordingRobot
+from commanding_sensors import Command, Motion, Pose
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import SerialRobot
 from commanding_sensors.serial.emulator import back_to_start, serve
 from commanding_sensors.serial.link import open_link
 from commanding_sensors.serial.messages import Execute, Hello, Read, Reading, Status, Welcome
 from commanding_sensors.sim import SimulatedRobot
+from commanding_sensors.testing import RecordingRobot
 from commanding_sensors.tooling.emulator import ROBOTS as FACTORIES
 from commanding_sensors.tooling.emulator import Serving, experiment_world, parse_args
 

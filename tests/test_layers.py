@@ -5,6 +5,8 @@ checker only and are not counted)."""
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -103,3 +105,22 @@ def test_the_rules_read_real_imports() -> None:
     """The reader is not vacuous: it sees the server's imports."""
     assert {"arbitration", "handles", "robot"} <= _imports(PACKAGE / "server.py")
     assert "server" not in _imports(PACKAGE / "handles.py")  # TYPE_CHECKING only
+
+
+def test_the_top_level_names_neither_the_tooling_nor_the_test_doubles() -> None:
+    """The rule of ``commanding_sensors.__all__`` (its docstring): the public API
+    comes from the layers below the tooling, and importing the package imports
+    neither the tooling, nor the test doubles, nor matplotlib."""
+    import commanding_sensors
+
+    for name in commanding_sensors.__all__:
+        module = getattr(getattr(commanding_sensors, name), "__module__", None) or name
+        assert not module.startswith(("commanding_sensors.tooling", "commanding_sensors.testing"))
+    loaded = subprocess.run(
+        [sys.executable, "-c", "import sys, commanding_sensors; print(*sorted(sys.modules))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    assert not [m for m in loaded if m.startswith(("matplotlib", "commanding_sensors.tooling"))]
+    assert "commanding_sensors.testing" not in loaded

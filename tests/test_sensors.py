@@ -14,7 +14,6 @@ import pytest
 from commanding_sensors import (
     Command,
     CommandName,
-    RecordingRobot,
     RobotError,
     Server,
     SimulatedRobot,
@@ -36,6 +35,7 @@ from commanding_sensors.sensors import (
     Rules,
     sonar_sensor,
 )
+from commanding_sensors.testing import RecordingRobot
 
 WORLDS = Path(__file__).parent.parent / "examples" / "worlds"
 

@@ -26,7 +26,6 @@ from commanding_sensors import (
     InfraredScan,
     Motion,
     Pose,
-    RecordingRobot,
     RobotError,
     SonarScan,
 )
@@ -43,6 +42,7 @@ from commanding_sensors.serial.messages import (
     Sonars,
     Welcome,
 )
+from commanding_sensors.testing import RecordingRobot
 
 ROOT = Path(__file__).resolve().parent.parent
 FAST = {"timeout": 0.2, "backoff": (0.02, 0.2), "connect_timeout": 5.0}

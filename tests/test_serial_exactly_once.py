@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from test_serial import FAST, Held, eventually, real_time
 from test_serial_faults import DRIVER, LoggingRobot, check_truthful, execute
 
-from commanding_sensors import Command, CommandOutOfLimits, RecordingRobot, RobotError, Server
+from commanding_sensors import Command, CommandOutOfLimits, RobotError, Server
 from commanding_sensors.robot import RobotLimits
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import LinkState, SerialRobot
@@ -27,6 +27,7 @@ from commanding_sensors.serial.emulator import Emulator, serve
 from commanding_sensors.serial.framing import Frame, encode_frame
 from commanding_sensors.serial.messages import WIRE_MAX, WIRE_MIN_TURN, Execute
 from commanding_sensors.serial.relay import Faults, FaultyRelay
+from commanding_sensors.testing import RecordingRobot
 
 
 @real_time

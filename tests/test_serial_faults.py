@@ -16,10 +16,11 @@ import logging
 import pytest
 from test_serial import eventually, real_time
 
-from commanding_sensors import Command, Motion, Pose, RecordingRobot, RobotError, RobotState
+from commanding_sensors import Command, Motion, Pose, RobotError, RobotState
 from commanding_sensors.serial.driver import LinkState, SerialRobot
 from commanding_sensors.serial.emulator import serve
 from commanding_sensors.serial.relay import Faults, FaultyRelay
+from commanding_sensors.testing import RecordingRobot
 
 DRIVER = {
     "baudrate": 115200,

@@ -18,7 +18,6 @@ from commanding_sensors import (
     Motion,
     Notice,
     Outcome,
-    RecordingRobot,
     Server,
     ServerStopped,
     UnknownClient,
@@ -26,6 +25,7 @@ from commanding_sensors import (
     clock,
 )
 from commanding_sensors.server import ServerConfig
+from commanding_sensors.testing import RecordingRobot
 
 
 async def test_single_command_is_accepted_and_executed() -> None:

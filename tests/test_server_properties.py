@@ -15,7 +15,6 @@ from commanding_sensors import (
     ClientDisconnected,
     Command,
     Outcome,
-    RecordingRobot,
     RobotError,
     Server,
     ServerStopped,
@@ -23,6 +22,7 @@ from commanding_sensors import (
     clock,
 )
 from commanding_sensors.decision import refuses
+from commanding_sensors.testing import RecordingRobot
 
 CLIENTS = 4
 

@@ -19,7 +19,6 @@ from commanding_sensors import (
     Motion,
     Notice,
     Outcome,
-    RecordingRobot,
     RobotError,
     RobotLimits,
     Server,
@@ -27,6 +26,7 @@ from commanding_sensors import (
     Verdict,
     clock,
 )
+from commanding_sensors.testing import RecordingRobot
 
 
 def now() -> float:
