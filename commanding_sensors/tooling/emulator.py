@@ -37,7 +37,7 @@ from ..testing import RecordingRobot
 
 __all__ = ["ROBOTS", "Serving", "experiment_world", "main", "parse_args"]
 
-log = logging.getLogger("commanding_sensors.serial.emulator")
+log = logging.getLogger(__name__)
 
 CHECKOUT = Path(__file__).resolve().parents[2]
 """The checkout that holds the ``commanding_sensors`` package (its ``examples``):
