@@ -26,7 +26,8 @@ import sys
 import time
 
 from benchmarks.common import emit, percentile, resident_bytes
-from commanding_sensors import Command, RecordingRobot, Server
+from commanding_sensors import Command, Server
+from commanding_sensors.testing import RecordingRobot
 
 GAP = 0.002  # s: each client waits uniform(0, GAP) between two submissions
 LATENCY_SAMPLES = 20_000

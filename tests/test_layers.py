@@ -5,6 +5,8 @@ checker only and are not counted)."""
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,7 +14,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "commanding_sensors"
 
 # Groups of modules, named by their dotted path inside the package.
-MODELS = {"commands", "clock", "robot", "decision", "frames"}
+MODELS = {"commands", "clock", "robot", "decision", "frames", "errors", "body"}
 CORE = {"arbitration", "handles"}
 SERVER = {"server"}
 SENSING = {"sensing"}
@@ -20,7 +22,8 @@ SENSORS = {"sensors"}
 CLIENTS = {"clients"}
 SIM = {"sim"}
 SERIAL = {"serial"}
-TOOLING = {"runner", "trace", "replay", "figures", "live", "__main__", "emulator", "testing"}
+# The experiment tooling, the top layer: its subpackage and the command-line entry points.
+TOOLING = {"tooling", "__main__", "emulator", "testing"}
 
 ABOVE_MODELS = CORE | SERVER | SENSING | SENSORS | CLIENTS | SIM | SERIAL | TOOLING
 
@@ -43,10 +46,6 @@ FORBIDDEN: dict[str, set[str]] = {
 ALLOWED = {
     # A higher-level controller: it attaches and detaches clients on the hub.
     ("clients.supervisor", "sensing"),
-    # The emulator's command line wires a simulated world behind the serial port
-    # (issue 10 moves it beside the other command-line entry points).
-    ("serial.emulator", "sim"),
-    ("serial.emulator", "testing"),
 }
 
 
@@ -106,3 +105,22 @@ def test_the_rules_read_real_imports() -> None:
     """The reader is not vacuous: it sees the server's imports."""
     assert {"arbitration", "handles", "robot"} <= _imports(PACKAGE / "server.py")
     assert "server" not in _imports(PACKAGE / "handles.py")  # TYPE_CHECKING only
+
+
+def test_the_top_level_names_neither_the_tooling_nor_the_test_doubles() -> None:
+    """The rule of ``commanding_sensors.__all__`` (its docstring): the public API
+    comes from the layers below the tooling, and importing the package imports
+    neither the tooling, nor the test doubles, nor matplotlib."""
+    import commanding_sensors
+
+    for name in commanding_sensors.__all__:
+        module = getattr(getattr(commanding_sensors, name), "__module__", None) or name
+        assert not module.startswith(("commanding_sensors.tooling", "commanding_sensors.testing"))
+    loaded = subprocess.run(
+        [sys.executable, "-c", "import sys, commanding_sensors; print(*sorted(sys.modules))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    assert not [m for m in loaded if m.startswith(("matplotlib", "commanding_sensors.tooling"))]
+    assert "commanding_sensors.testing" not in loaded

@@ -20,7 +20,6 @@ from commanding_sensors import (
     Motion,
     Notice,
     Outcome,
-    RecordingRobot,
     RobotError,
     RobotLimits,
     Server,
@@ -29,6 +28,7 @@ from commanding_sensors import (
     Verdict,
     clock,
 )
+from commanding_sensors.testing import RecordingRobot
 
 
 def now() -> float:

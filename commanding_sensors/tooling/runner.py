@@ -31,21 +31,22 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel
 
-from . import clock
-from .commands import Outcome, Verdict
+from .. import clock
+from ..body import to_world, to_world_pose
+from ..commands import Outcome, Verdict
+from ..frames import Reactor
+from ..robot import Pose, Robot, RobotError
+from ..sensing import SensorHub
+from ..server import Server, ServerRecord, Subscription
+from ..sim import SimConfig, SimulatedRobot, World, WorldError
+from ..sim.sensors import SonarConfig
 from .figures import FiguresUnavailable, plot_trace
-from .frames import Reactor
 from .live import LiveView, open_live_view
-from .robot import Pose, Robot, RobotError
-from .sensing import SensorHub
-from .server import Server, ServerRecord, Subscription
-from .sim import SimConfig, SimulatedRobot, World, WorldError
-from .sim.sensors import SonarConfig
 from .trace import ClientEntry, Trace, TraceEnd, TraceHeader, TracingRobot, write_trace
 
 __all__ = ["Experiment", "RunResult", "main", "run", "run_sync"]
 
-logger = logging.getLogger("commanding_sensors.runner")
+logger = logging.getLogger("commanding_sensors.tooling.runner")
 
 
 @dataclass(frozen=True)
@@ -115,7 +116,8 @@ class RunResult:
     @property
     def odometry_path(self) -> list[Pose]:
         """The odometry of every state reading, in the world frame."""
-        return [to_world(self.world.start, s.pose) for s in self.trace.of_kind("state")]
+        poses = [s.pose for s in self.trace.of_kind("state")]
+        return [Pose(*p) for p in to_world(self.world.start, np.reshape(poses, (-1, 3))).tolist()]
 
     @property
     def path(self) -> list[Pose]:
@@ -159,14 +161,6 @@ class RunResult:
             if loser_id is None or any(s.client_id == loser_id for s in decision.losers):
                 return True
         return False
-
-
-def to_world(start: Pose, odometry: Pose) -> Pose:
-    """An odometry pose in the world frame: the robot believes it started at ``start``."""
-    x0, y0, h0 = start
-    x, y, h = odometry
-    c, s = math.cos(h0), math.sin(h0)
-    return Pose(x0 + c * x - s * y, y0 + s * x + c * y, h0 + h)
 
 
 def jittered(start: Pose, seed: int, jitter: tuple[float, float]) -> Pose:
@@ -220,7 +214,7 @@ async def run(
     if kind == "sim":
         low_level = sim
     else:
-        from .serial import SerialRobot
+        from ..serial import SerialRobot
 
         assert port is not None
         low_level = SerialRobot(port, baud)
@@ -283,7 +277,9 @@ async def run(
                 finished = experiment.finished
                 if finished is not None:
                     pose = (
-                        sim.true_pose if kind == "sim" else to_world(world.start, _odometry(server))
+                        sim.true_pose
+                        if kind == "sim"
+                        else to_world_pose(world.start, _odometry(server))
                     )
                     if finished(pose, reactors):
                         reason = "finished"

@@ -23,11 +23,12 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from .commands import Command, Verdict
-from .robot import BumperState, InfraredScan, Robot, RobotLimits, RobotState, SonarScan
-from .server import Decision, Notice
-from .sim.telemetry import CollisionRecord, CommandRecord, PlacedRecord, PoseRecord
-from .sim.world import WorldFile
+from ..commands import Command, Verdict
+from ..errors import CommandingSensorsError, where
+from ..robot import BumperState, InfraredScan, Robot, RobotLimits, RobotState, SonarScan
+from ..server import Decision, Notice
+from ..sim.telemetry import CollisionRecord, CommandRecord, PlacedRecord, PoseRecord
+from ..sim.world import WorldFile
 
 __all__ = [
     "TRACE_VERSION",
@@ -38,7 +39,10 @@ __all__ = [
     "TraceHeader",
     "TraceRecord",
     "TracingRobot",
+    "parse_jsonl",
+    "parse_record",
     "read_trace",
+    "to_jsonl",
     "write_trace",
 ]
 
@@ -133,7 +137,7 @@ class Trace:
         return [(v.client, v.command) for v in self.verdicts if v.outcome == "accepted"]
 
 
-class TraceError(ValueError):
+class TraceError(CommandingSensorsError, ValueError):
     """A trace line is not a valid record.  ``line`` is its number (from 1);
     ``trace`` holds the records of the lines before it."""
 
@@ -142,6 +146,25 @@ class TraceError(ValueError):
         self.path = path
         self.line = line
         self.trace = trace
+
+
+def to_jsonl(records: Iterable[BaseModel]) -> str:
+    """Records as JSON lines, one a line: the one writer of every trace line."""
+    return "".join(record.model_dump_json() + "\n" for record in records)
+
+
+def parse_record(line: str | bytes) -> TraceRecord:
+    """One JSON line back as its record (any :data:`TraceRecord`): the one reader of
+    every trace line; raises pydantic's ``ValidationError``."""
+    return _RECORD.validate_json(line)
+
+
+def parse_jsonl(lines: str | Iterable[str]) -> list[TraceRecord]:
+    """Records back from JSON lines (as :func:`to_jsonl` wrote them), blank lines
+    skipped; the first bad line raises pydantic's ``ValidationError``."""
+    if isinstance(lines, str):
+        lines = lines.splitlines()
+    return [parse_record(line) for line in lines if line.strip()]
 
 
 def write_trace(
@@ -155,13 +178,13 @@ def write_trace(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", encoding="utf-8") as out:
-        out.write(header.model_dump_json() + "\n")
+        out.write(to_jsonl([header]))
         for record in records:
             if isinstance(record, TraceEnd):
                 raise ValueError("the end record goes in write_trace's end, not its records")
-            out.write(record.model_dump_json() + "\n")
+            out.write(to_jsonl([record]))
         if end is not None:
-            out.write(end.model_dump_json() + "\n")
+            out.write(to_jsonl([end]))
     return path
 
 
@@ -172,8 +195,8 @@ _BINARY = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f]")
 def _why(error: ValidationError | ValueError) -> str:
     if isinstance(error, ValidationError):
         first = error.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "record"
-        return f"not a valid record: {where}: {first['msg']}"
+        at = where(tuple(first["loc"])) if first["loc"] else "record"
+        return f"not a valid record: {at}: {first['msg']}"
     return f"not valid JSON: {error}"
 
 
@@ -201,7 +224,7 @@ def read_trace(path: str | Path) -> Trace:
                 continue
             try:
                 json.loads(line)  # a clearer message for a cut line than pydantic's
-                record = _RECORD.validate_json(line)
+                record = parse_record(line)
             except (ValidationError, ValueError) as error:
                 raise bad(number, _why(error)) from None
             if isinstance(record, TraceHeader):
@@ -230,7 +253,7 @@ class TracingRobot:
     and replayed.  Every state, sonar and infrared reading is kept; the bumpers are a
     state read many times a second (the sensing task's bumper watch), so a bumper
     reading is kept only when it differs from the one before (the first always):
-    :class:`~commanding_sensors.replay.ReplayRobot` answers with the latest.
+    :class:`~commanding_sensors.tooling.replay.ReplayRobot` answers with the latest.
     Everything else passes straight through."""
 
     def __init__(self, robot: Robot) -> None:
