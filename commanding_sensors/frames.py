@@ -1,5 +1,6 @@
 """What the sensing task publishes and what reacts to it: :class:`Frame`, one
-reading of every sensor, and :class:`Reactor`, the shape of a client the hub runs.
+reading of every sensor, and :class:`Reactor`, the shape of a client the hub runs,
+with its optional lifecycle (:class:`Behaviour`, :class:`Status`).
 
 A low module beside :mod:`commanding_sensors.robot`: the sensor models
 (:mod:`commanding_sensors.sensors`) and the paper's clients
@@ -9,12 +10,21 @@ the server or the sensing task.
 
 from __future__ import annotations
 
+from enum import StrEnum
 from typing import Protocol
 
 from .commands import Command
 from .robot import BumperState, InfraredScan, Motion, RobotState, SonarScan
 
-__all__ = ["Frame", "Reactor"]
+__all__ = [
+    "Behaviour",
+    "Frame",
+    "Reactor",
+    "Status",
+    "notify_attached",
+    "notify_detached",
+    "status_of",
+]
 
 
 class Frame:
@@ -53,9 +63,33 @@ class Frame:
         return f"Frame(seq={self.seq}, time={self.time:.3f}, motion={self.motion})"
 
 
+class Status(StrEnum):
+    """How a behaviour is doing, in the spirit of py_trees: ``running`` (still at
+    it, the state of every reactor that says nothing), ``succeeded`` (it did what
+    it is for: the goal reached, a door passed) or ``failed`` (it cannot)."""
+
+    RUNNING = "running"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+
+
 class Reactor(Protocol):
     """What :meth:`SensorHub.attach` runs as a client: a name, a priority, and one
-    reaction per frame (``None``: no command this time)."""
+    reaction per frame (``None``: no command this time).
+
+    That is all a client needs.  It may also have a lifecycle, each part optional
+    (:class:`Behaviour` gives all three, doing nothing):
+
+    - ``on_attach()``: called by :meth:`SensorHub.attach`, once per attachment,
+      before its client connects to the server and before its first frame (start
+      afresh here: what a previous attachment left no longer holds);
+    - ``on_detach()``: called once when it stops reacting, whatever the reason: a
+      supervisor detached it, the hub closed, its client was disconnected or
+      crashed.  It is no longer given frames;
+    - ``status``: a :class:`Status` (read when someone asks: a supervisor's phase,
+      an experiment's end).  The hub does not act on it: a behaviour that
+      succeeded is still given frames until it is detached.
+    """
 
     @property
     def name(self) -> str: ...
@@ -64,3 +98,37 @@ class Reactor(Protocol):
     def priority(self) -> int: ...
 
     def react(self, frame: Frame) -> Command | None: ...
+
+
+class Behaviour:
+    """A base for a reactor with a lifecycle: the hooks of :class:`Reactor`, doing
+    nothing, and ``status`` running.  Subclass it and override what you need."""
+
+    status: Status = Status.RUNNING
+
+    def on_attach(self) -> None:
+        """Called by :meth:`SensorHub.attach`, before the client connects and
+        before the first frame."""
+
+    def on_detach(self) -> None:
+        """Called once when the behaviour stops reacting (detached, the hub
+        closed, its client disconnected or crashed)."""
+
+
+def status_of(reactor: object) -> Status:
+    """The reactor's :class:`Status`; running if it has none."""
+    return Status(getattr(reactor, "status", Status.RUNNING))
+
+
+def notify_attached(reactor: object) -> None:
+    """Call the reactor's ``on_attach`` if it has one."""
+    hook = getattr(reactor, "on_attach", None)
+    if hook is not None:
+        hook()
+
+
+def notify_detached(reactor: object) -> None:
+    """Call the reactor's ``on_detach`` if it has one."""
+    hook = getattr(reactor, "on_detach", None)
+    if hook is not None:
+        hook()

@@ -55,7 +55,7 @@ from typing import Annotated, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from .frames import Frame, Reactor
+from .frames import Frame, Reactor, Status, notify_attached, notify_detached, status_of
 from .robot import BumperState, Motion, Robot, RobotState
 from .server import Client, Hold, Lock, Server
 
@@ -144,15 +144,37 @@ class Readings:
 class Attached:
     """A reactor running as a client (from :meth:`SensorHub.attach`)."""
 
-    def __init__(self, reactor: Reactor, client: Client, readings: Readings) -> None:
+    def __init__(
+        self, hub: SensorHub, reactor: Reactor, client: Client, readings: Readings
+    ) -> None:
+        self._hub = hub
         self.reactor = reactor
         self.client = client
         self.readings = readings
+        self.detached = False
+
+    @property
+    def status(self) -> Status:
+        """The reactor's :class:`~commanding_sensors.frames.Status` (running if it
+        has none)."""
+        return status_of(self.reactor)
 
     def detach(self) -> None:
-        """Stop reacting and leave the server."""
+        """Stop reacting and leave the server; the reactor's ``on_detach`` is
+        called (once, however it ends)."""
         self.readings.close()
         self.client.disconnect()
+        self._ended()
+
+    def _ended(self) -> None:
+        if self.detached:
+            return
+        self.detached = True
+        self._hub._attached.pop(self, None)
+        try:
+            notify_detached(self.reactor)
+        except Exception:
+            logger.exception("%s: on_detach raised; it is detached all the same", self.reactor.name)
 
     def __repr__(self) -> str:
         return f"Attached({self.reactor.name!r}, client {self.client.id})"
@@ -172,6 +194,7 @@ class SensorHub:
         # In the order they subscribed (a set's order would follow object identity,
         # which differs from process to process: same seed, same trace).
         self._subscribers: dict[Readings, None] = {}
+        self._attached: dict[Attached, None] = {}  # attached and not yet ended, in order
         self._seq = 0
         self._owing = 0
         self._hold: Hold | None = None
@@ -210,6 +233,8 @@ class SensorHub:
             self._release_hold()
             for readings in list(self._subscribers):
                 readings.close()
+            for attached in list(self._attached):
+                attached._ended()  # one whose task never ran has not been told yet
             if self._recovery is not None:
                 self._recovery.release()
                 self._recovery = None
@@ -227,22 +252,38 @@ class SensorHub:
     ) -> Attached:
         """Run ``reactor`` as a server client: on each frame, ``reactor.react(frame)``
         and submit the command it returns (if any).  It is subscribed at once, so it
-        sees the very next frame."""
+        sees the very next frame.  Its lifecycle hooks (see
+        :class:`~commanding_sensors.frames.Reactor`), if it has them: ``on_attach``
+        now, before its client connects (an exception from it propagates and
+        nothing is attached); ``on_detach`` once, when it stops reacting."""
+        notify_attached(reactor)
         readings = self.subscribe(name or reactor.name)
+        attached: Attached | None = None
 
         async def behaviour(client: Client) -> None:
             try:
                 async for frame in readings:
+                    if not client.connected:
+                        break  # the server disconnected it: it has stopped reacting
                     command = reactor.react(frame)
                     if command is not None:
                         client.submit_nowait(command)
             finally:
                 readings.close()
+                if attached is not None:
+                    attached._ended()
 
-        client = self.server.run_client(
-            name or reactor.name, behaviour, reactor.priority if priority is None else priority
-        )
-        return Attached(reactor, client, readings)
+        try:
+            client = self.server.run_client(
+                name or reactor.name, behaviour, reactor.priority if priority is None else priority
+            )
+        except BaseException:
+            readings.close()
+            notify_detached(reactor)
+            raise
+        attached = Attached(self, reactor, client, readings)
+        self._attached[attached] = None
+        return attached
 
     def on_frame(self, callback: Callable[[Frame], None]) -> None:
         """Call ``callback(frame)`` for each frame before subscribers get it (for
