@@ -4,8 +4,9 @@ driven by the paper's Table 1 as data.
 :Reads: every frame of the sensing task: LS-LEFT, LS-RIGHT, LS-FRWD, LS-BKWD (the
     sonar ring, infrared as their alternate), the motion state, the bumpers.
 :Commands: at priority **1** (the highest): the table's STOP / GO-FRWD / GO-BKWD /
-    TURN-LEFT / TURN-RIGHT; RESET on its first frame (as in the paper's log);
-    during bumper recovery, a slow move away from the contact.
+    TURN-LEFT / TURN-RIGHT; RESET on its first frame once attached (as in the
+    paper's log); during bumper recovery, a slow move away from the contact.
+:Status: always running (a reflex has no end).
 
 T is :class:`~commanding_sensors.sensors.ReactionSensors` (ranges -> ``c``/``f``
 with hysteresis), F is a :class:`DecisionTable` (``c``/``f`` and motion -> a
@@ -19,6 +20,12 @@ a wall keeps turning one way instead of dithering; at first, the table's
 ``either`` (TURN-LEFT by default).  :meth:`DecisionTable.decide` alone applies
 ``prefer`` if given, else ``either``.
 
+Besides Table 1, each a pure function a test can call: :func:`either_turn` (the
+TURN-L/R rule), :func:`shift_return` (a *shift*: a close side with the way ahead
+clear gives a turn of ``shift_angle`` away from it and, once that side clears, a
+turn back), :func:`centring_turn` (in a narrow passage, both sides close, a small
+turn away from the nearer side now and then) and :func:`contact_response`.
+
 **Bumper recovery** (see :mod:`commanding_sensors.sensing` for the release
 policy): stopped with bumpers pressed, a contact on the front half (bumpers 0, 1,
 6, 7) backs away (GO-BKWD), one on the rear half (2, 3, 4, 5) moves forward, both
@@ -31,13 +38,13 @@ import itertools
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from ..commands import Command
-from ..frames import Frame
-from ..robot import Motion
+from ..commands import Command, CommandName
+from ..frames import Behaviour, Frame
+from ..robot import BumperState, Motion
 from ..sensors import ConfigError, Distances, ReactionConfig, ReactionSensors, SensorFailed
 from ..sensors.errors import explain, read_toml
 
@@ -47,6 +54,10 @@ __all__ = [
     "CollisionAvoidance",
     "DecisionTable",
     "Row",
+    "centring_turn",
+    "contact_response",
+    "either_turn",
+    "shift_return",
 ]
 
 PRIORITY = 1
@@ -109,6 +120,14 @@ _PAPER_ROWS: list[tuple[str, ...]] = [
 ]
 
 
+def _action(action: str) -> CommandName | str | None:
+    """A table entry compiled: ``None`` for no command, ``TURN-L/R`` as is (it is
+    resolved per frame), anything else its :class:`CommandName`."""
+    if action == NONE:
+        return None
+    return action if action == EITHER else CommandName(action)
+
+
 class DecisionTable:
     """Table 1 as data: which command for ``(d_left, d_right, d_frwd, d_bkwd)`` and
     the motion.  Built from rows with patterns (``"any"`` matches both); checked
@@ -119,7 +138,7 @@ class DecisionTable:
         self.rows = tuple(rows)
         self.either: Turn = either
         self.source = source
-        self._lookup: dict[tuple[str, ...], str | None] = {}
+        self._lookup: dict[tuple[str, ...], CommandName | str | None] = {}
         origin: dict[tuple[str, ...], int] = {}
         for labels in itertools.product(_LABELS, repeat=4):
             key = (labels[0], labels[1], labels[2], labels[3])
@@ -131,16 +150,14 @@ class DecisionTable:
                 for i in hits:
                     action = getattr(self.rows[i], motion)
                     full = (*key, motion)
-                    if full in origin and self._lookup[full] != (
-                        None if action == NONE else action
-                    ):
+                    if full in origin and self._lookup[full] != _action(action):
                         j = origin[full]
                         raise ConfigError(
                             f"{source}: entries rows[{j}] and rows[{i}] contradict for {where}, "
                             f"moving {motion}: {getattr(self.rows[j], motion)} vs {action}"
                         )
                     origin.setdefault(full, i)
-                    self._lookup[full] = None if action == NONE else action
+                    self._lookup[full] = _action(action)
 
     @classmethod
     def paper(cls) -> DecisionTable:
@@ -168,9 +185,9 @@ class DecisionTable:
         d_frwd: str,
         d_bkwd: str,
         motion: str,
-        prefer: Turn | None = None,
-    ) -> str | None:
-        """The command's name (``"TURN-LEFT"``, ...) or ``None`` for no command.
+        prefer: Turn | CommandName | None = None,
+    ) -> CommandName | None:
+        """The command's name (``CommandName.TURN_LEFT``, ...) or ``None`` for no command.
         ``motion`` is ``"forward"`` or ``"backward"`` (anything else: ``None``, no
         reaction is defined).  ``TURN-L/R`` becomes ``prefer``, else ``either``."""
         if motion not in ("forward", "backward"):
@@ -181,9 +198,9 @@ class DecisionTable:
             raise ValueError(
                 f"distances must be 'c' or 'f', got {(d_left, d_right, d_frwd, d_bkwd)}"
             ) from None
-        if action == EITHER:
-            return prefer or self.either
-        return action
+        if action is None or isinstance(action, CommandName):
+            return action
+        return CommandName(prefer or self.either)  # TURN-L/R
 
     def __repr__(self) -> str:
         return f"DecisionTable({len(self.rows)} rows, from {self.source})"
@@ -220,14 +237,73 @@ class AvoidanceConfig(BaseModel):
     reset_first: bool = True
 
 
-_OPPOSITE = {"TURN-LEFT": "TURN-RIGHT", "TURN-RIGHT": "TURN-LEFT"}
+_OPPOSITE = {
+    CommandName.TURN_LEFT: CommandName.TURN_RIGHT,
+    CommandName.TURN_RIGHT: CommandName.TURN_LEFT,
+}
 _FRONT_BUMPERS = frozenset({0, 1, 6, 7})
 _REAR_BUMPERS = frozenset({2, 3, 4, 5})
 _RIGHT_BUMPERS = frozenset({4, 5, 6, 7})
 
 
-class CollisionAvoidance:
-    """The collision-avoidance client (a commanding sensor): ``react(frame)``."""
+# -- the decisions besides Table 1, as pure functions ---------------------------------
+
+
+def either_turn(left: float, right: float, margin: float) -> CommandName | None:
+    """TURN-L/R: towards the side with more room (``left`` and ``right`` are the
+    LS-LEFT and LS-RIGHT ranges); ``None`` when they differ by less than
+    ``margin`` (or are both infinite): keep the turn chosen last."""
+    if abs(left - right) >= margin:  # inf - inf is nan: None
+        return CommandName.TURN_LEFT if left > right else CommandName.TURN_RIGHT
+    return None
+
+
+def shift_return(trigger: str, other: str, elapsed: float, config: AvoidanceConfig) -> float | None:
+    """A shift under way, given the labels of the side that was close
+    (``trigger``) and of the other, ``elapsed`` seconds after it began: ``None``
+    while it goes on, else the fraction of its turn to turn back (cleared: keep a
+    little of the turn; both sides close, a narrow passage begins, or too long:
+    undo it all)."""
+    if trigger == "c" and other == "f" and elapsed < config.max_shift:
+        return None
+    return config.return_fraction if trigger == "f" and other == "f" else 1.0
+
+
+def centring_turn(left: float, right: float, margin: float) -> CommandName | None:
+    """In a narrow passage: the turn away from the side nearer by ``margin`` or
+    more; ``None`` when near enough the middle (or a side reads nothing)."""
+    if not (math.isfinite(left) and math.isfinite(right)) or abs(left - right) < margin:
+        return None
+    return CommandName.TURN_LEFT if left > right else CommandName.TURN_RIGHT
+
+
+def contact_response(pressed: Sequence[bool]) -> tuple[CommandName, CommandName]:
+    """Bumper recovery: the move away from the contact (GO-BKWD from the front
+    half, GO-FRWD from the rear half, STOP when both halves touch) and the turn
+    away from its side once clear."""
+    touching = {i for i, p in enumerate(pressed) if p}
+    front, rear = bool(touching & _FRONT_BUMPERS), bool(touching & _REAR_BUMPERS)
+    away = CommandName.TURN_LEFT if touching & _RIGHT_BUMPERS else CommandName.TURN_RIGHT
+    if front and not rear:
+        return CommandName.GO_BKWD, away
+    if rear and not front:
+        return CommandName.GO_FRWD, away
+    return CommandName.STOP, away
+
+
+class _Shift(NamedTuple):
+    side: str  # "left" or "right": the side that was close
+    back: CommandName  # the turn that ends it
+    since: float
+
+
+class CollisionAvoidance(Behaviour):
+    """The collision-avoidance client (a commanding sensor): ``react(frame)``.
+
+    Each frame goes through four pieces, the first with something to say wins:
+    bumper recovery, then (moving, nothing ahead) a shift under way or the
+    centring of a narrow passage, then Table 1.
+    """
 
     def __init__(
         self,
@@ -242,26 +318,32 @@ class CollisionAvoidance:
         self.config = config or AvoidanceConfig()
         self.name = name
         self.priority = priority
-        self._last_turn: Turn | None = None
-        self._started = not self.config.reset_first
+        self.fired = 0
+        """how many times Table 1 gave a command"""
+        self.on_attach()
+
+    def on_attach(self) -> None:
+        """Called when attached (and once when made, for a reactor fed by hand):
+        it starts afresh, with RESET on its next frame if ``reset_first``."""
+        self._reset_pending = self.config.reset_first
         self.distances: Distances | None = None
         """the last frame's four distances (for printing and tests)"""
-        self.fired = 0
-        self._shift: tuple[str, str, float] | None = None
+        self._last_turn: CommandName | None = None
+        self._shift: _Shift | None = None
         self._rotated_at = -1.0
-        self._contact: str | None = None  # the turn away from the last bumper contact
+        self._contact: CommandName | None = None  # the turn away from the last contact
         self._centred_at = -math.inf
 
-    def prefer(self, distances: Distances) -> Turn:
+    def prefer(self, distances: Distances) -> CommandName:
         """The TURN-L/R rule (see the module's docstring)."""
-        left, right = distances.left.range, distances.right.range
-        if abs(left - right) >= self.config.either_margin:  # inf - inf is nan: keep
-            self._last_turn = "TURN-LEFT" if left > right else "TURN-RIGHT"
-        return self._last_turn or self.table.either
+        turn = either_turn(distances.left.range, distances.right.range, self.config.either_margin)
+        if turn is not None:
+            self._last_turn = turn
+        return self._last_turn or CommandName(self.table.either)
 
     def react(self, frame: Frame) -> Command | None:
-        if not self._started:
-            self._started = True
+        if self._reset_pending:
+            self._reset_pending = False
             return Command.reset()
         try:
             self.distances = distances = self.sensors.read(frame)
@@ -269,88 +351,97 @@ class CollisionAvoidance:
             self.distances = None
             return Command.stop()  # blind: stand still
         motion = frame.motion
-        bumpers = frame.bumpers
-        if bumpers is not None and motion is Motion.STOPPED and any(bumpers.pressed):
-            return self._recover(bumpers.pressed)
-        if self._contact is not None and bumpers is not None and not any(bumpers.pressed):
-            # Backed off a contact: turn away from the side that touched, so that
-            # the way back to the goal does not run into the same corner again.
+        recovery = self._contact_recovery(frame.bumpers, motion)
+        if recovery is not None:
+            return recovery
+        if motion is Motion.ROTATING:
+            self._rotated_at = frame.time
+        if motion is not Motion.FORWARD and motion is not Motion.BACKWARD:
+            return None  # rotating (there is always room) or stopped
+        left, right, frwd, bkwd = distances.labels
+        blocked = (frwd if motion is Motion.FORWARD else bkwd) == "c"
+        if not blocked:
+            scan = frame.sonar
+            if scan is None or scan.times[0] <= self._rotated_at:
+                return None  # fired (partly) while turning: the sides are not to be trusted yet
+            if self._shift is not None:
+                return self._shift_step(left, right, frame.time)
+            if motion is Motion.FORWARD and left == right == "c":
+                centring = self._centre(distances, frame.time)
+                if centring is not None:
+                    return centring
+        self._shift = None  # an obstacle ahead: the table takes over
+        return self._table_1(distances, motion, blocked, frame.time)
+
+    def _contact_recovery(
+        self, bumpers: BumperState | None, motion: Motion | None
+    ) -> Command | None:
+        """Stopped against something: move away from it; backed off it: turn away
+        from its side (so that the way back to the goal does not run into the same
+        corner again).  ``None``: no contact to recover from."""
+        if bumpers is None:
+            return None
+        if motion is Motion.STOPPED and any(bumpers.pressed):
+            move, self._contact = contact_response(bumpers.pressed)
+            return self._command(move, self.config.recovery_speed)
+        if self._contact is not None and not any(bumpers.pressed):
             away, self._contact = self._contact, None
             if motion is Motion.BACKWARD:
                 return self._turn(away, self.config.turn_angle)
-        if motion is not Motion.FORWARD and motion is not Motion.BACKWARD:
-            if motion is Motion.ROTATING:
-                self._rotated_at = frame.time
+        return None
+
+    def _shift_step(self, left: str, right: str, now: float) -> Command | None:
+        """A shift under way (a turn away from a close side with the way ahead
+        clear): nothing until it ends, then the turn back."""
+        shift = self._shift
+        assert shift is not None
+        trigger, other = (left, right) if shift.side == "left" else (right, left)
+        part = shift_return(trigger, other, now - shift.since, self.config)
+        if part is None:
             return None
+        self._shift = None
+        return self._turn(shift.back, self.config.shift_angle * part)
+
+    def _centre(self, distances: Distances, now: float) -> Command | None:
+        """In a narrow passage Table 1 has nothing to say (both sides close): keep
+        to the middle by a small turn away from the nearer side, now and then."""
+        cfg = self.config
+        if now - self._centred_at < cfg.centre_period:
+            return None
+        turn = centring_turn(distances.left.range, distances.right.range, cfg.centre_margin)
+        if turn is None:
+            return None
+        self._centred_at = now
+        return self._turn(turn, cfg.centre_angle)
+
+    def _table_1(
+        self, distances: Distances, motion: Motion, blocked: bool, now: float
+    ) -> Command | None:
+        """Table 1's command; a turn for a close side with the way ahead clear
+        begins a shift."""
         left, right, frwd, bkwd = distances.labels
-        forward = motion is Motion.FORWARD
-        blocked = (frwd if forward else bkwd) == "c"
-        scan = frame.sonar
-        if not blocked and (scan is None or scan.times[0] <= self._rotated_at):
-            return None  # fired (partly) while turning: the sides are not to be trusted yet
-        if self._shift is not None:
-            side, back, since = self._shift
-            trigger, other = (left, right) if side == "left" else (right, left)
-            if not blocked:
-                if trigger == "c" and other == "f" and frame.time - since < self.config.max_shift:
-                    return None  # the shift is under way
-                self._shift = None
-                # Cleared: keep a little of the turn.  Anything else (both sides
-                # close: a narrow passage begins; or too long): undo it all.
-                part = self.config.return_fraction if trigger == "f" and other == "f" else 1.0
-                return self._turn(back, self.config.shift_angle * part)
-            self._shift = None  # an obstacle ahead: the table takes over
-        if forward and left == right == "c" and not blocked and self._shift is None:
-            centring = self._centre(distances, frame.time)
-            if centring is not None:
-                return centring
         prefer = self.prefer(distances) if left == right else None
         name = self.table.decide(left, right, frwd, bkwd, motion.value, prefer)
         if name is None:
             return None
         self.fired += 1
         if not blocked and left != right and name in _OPPOSITE:
-            self._shift = ("left" if left == "c" else "right", _OPPOSITE[name], frame.time)
+            self._shift = _Shift("left" if left == "c" else "right", _OPPOSITE[name], now)
             return self._turn(name, self.config.shift_angle)
-        return self._command(name)
+        return self._command(name, self.config.speed)
 
-    def _centre(self, distances: Distances, now: float) -> Command | None:
-        """In a narrow passage Table 1 has nothing to say (both sides close): keep
-        to the middle by a small turn away from the nearer side, now and then."""
-        cfg = self.config
-        left, right = distances.left.range, distances.right.range
-        if not (math.isfinite(left) and math.isfinite(right)):
-            return None
-        if abs(left - right) < cfg.centre_margin or now - self._centred_at < cfg.centre_period:
-            return None
-        self._centred_at = now
-        return self._turn("TURN-LEFT" if left > right else "TURN-RIGHT", cfg.centre_angle)
-
-    def _turn(self, name: str, angle: float) -> Command:
-        if name == "TURN-LEFT":
-            self._last_turn = "TURN-LEFT"
+    def _turn(self, name: CommandName, angle: float) -> Command:
+        self._last_turn = name
+        if name is CommandName.TURN_LEFT:
             return Command.turn_left(angle)
-        self._last_turn = "TURN-RIGHT"
         return Command.turn_right(angle)
 
-    def _command(self, name: str) -> Command:
-        cfg = self.config
+    def _command(self, name: CommandName, speed: float) -> Command:
+        """``name`` as a command: a turn by ``turn_angle``, a move at ``speed``."""
         if name in _OPPOSITE:
-            return self._turn(name, cfg.turn_angle)
-        if name == "GO-FRWD":
-            return Command.go_forward(cfg.speed)
-        if name == "GO-BKWD":
-            return Command.go_backward(cfg.speed)
-        return Command.stop()
-
-    def _recover(self, pressed: tuple[bool, ...]) -> Command:
-        touching = {i for i, p in enumerate(pressed) if p}
-        front, rear = bool(touching & _FRONT_BUMPERS), bool(touching & _REAR_BUMPERS)
-        speed = self.config.recovery_speed
-        right = bool(touching & _RIGHT_BUMPERS)
-        self._contact = "TURN-LEFT" if right else "TURN-RIGHT"
-        if front and not rear:
-            return Command.go_backward(speed)
-        if rear and not front:
+            return self._turn(name, self.config.turn_angle)
+        if name is CommandName.GO_FRWD:
             return Command.go_forward(speed)
+        if name is CommandName.GO_BKWD:
+            return Command.go_backward(speed)
         return Command.stop()
