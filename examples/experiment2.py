@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from commanding_sensors.clients import CollisionAvoidance, GoalSeeker, Navigator, goal_in_odometry
-from commanding_sensors.frames import Reactor
+from commanding_sensors.frames import Reactor, Status, status_of
 from commanding_sensors.robot import Pose
 from commanding_sensors.runner import Experiment, RunResult, main
 from commanding_sensors.sim import World
@@ -34,7 +34,7 @@ def clients(world: World) -> list[Reactor]:
 
 
 def finished(pose: Pose, reactors: Sequence[Reactor]) -> bool:
-    return any(isinstance(r, GoalSeeker) and r.reached for r in reactors)
+    return any(status_of(r) is Status.SUCCEEDED for r in reactors)
 
 
 def goal_distance(result: RunResult) -> float:

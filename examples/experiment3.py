@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from commanding_sensors.clients import CollisionAvoidance, DoorFinder, Navigator
-from commanding_sensors.frames import Reactor
+from commanding_sensors.frames import Reactor, Status, status_of
 from commanding_sensors.robot import Pose
 from commanding_sensors.runner import Experiment, RunResult, main
 from commanding_sensors.sensors import ReactionConfig
@@ -36,7 +36,7 @@ def clients(world: World) -> list[Reactor]:
 
 
 def finished(pose: Pose, reactors: Sequence[Reactor]) -> bool:
-    return any(isinstance(r, DoorFinder) and r.passed for r in reactors)
+    return any(status_of(r) is Status.SUCCEEDED for r in reactors)
 
 
 def through_a_door(result: RunResult) -> bool:

@@ -33,7 +33,7 @@ from commanding_sensors.clients import (
     Phase,
     Supervisor,
 )
-from commanding_sensors.frames import Frame, Reactor
+from commanding_sensors.frames import Frame, Reactor, Status
 from commanding_sensors.sensing import SensorHub
 from commanding_sensors.sensors import ReactionConfig
 from commanding_sensors.server import Subscription
@@ -74,7 +74,7 @@ async def main(seed: int, realtime: bool, quiet: bool, duration: float) -> int:
         Phase(
             "find a door",
             {"Collision Avoidance": 1, "Door Finder": 5, "Simple Navigation": 10},
-            lambda frame: finder.passed,
+            lambda frame: finder.status is Status.SUCCEEDED,
         ),
         Phase("halt", {"Collision Avoidance": 1, "Halt": 2}),
     ]
@@ -100,13 +100,14 @@ async def main(seed: int, realtime: bool, quiet: bool, duration: float) -> int:
         stream.close()
         await printer
     pose = robot.true_pose
+    passed = finder.status is Status.SUCCEEDED
     hits = len(robot.telemetry.of_kind("collision"))
     print(
         f"phases: {', '.join(f'{name} at {t:.1f} s' for t, name in supervisor.history)}; "
-        f"door: {finder.target.side if finder.target else 'none'}; passed: {finder.passed}; "
+        f"door: {finder.target.side if finder.target else 'none'}; passed: {passed}; "
         f"collisions: {hits}; robot at ({pose.x:.2f}, {pose.y:.2f})"
     )
-    return 0 if finder.passed and hits == 0 else 1
+    return 0 if passed and hits == 0 else 1
 
 
 def cli(argv: list[str] | None = None) -> int:

@@ -82,6 +82,27 @@ def test_door_finder_finds_both_doors_despite_noise(seed: int) -> None:
         assert 0.7 < door.width < 1.3
 
 
+def test_door_finder_keeps_a_bounded_memory_and_still_finds_the_doors() -> None:
+    """Open evidence more than 2 m behind is forgotten and one door is kept: the
+    same doors are found (the last one kept), and more than 2 m past the last door
+    nothing is remembered any more."""
+    world = World.from_toml(WORLDS / "two_doors.toml")
+    finder = DoorFinder(DoorFinderConfig(steer=False, memory=2.0, keep_doors=1))
+    clients: list[Reactor] = [
+        CollisionAvoidance(sensors=ReactionConfig.for_corridor(2.4)),
+        finder,
+        Navigator(),
+    ]
+    cells: list[int] = []
+
+    def sample(pose: Pose) -> None:
+        cells.append(finder.detector.cells)
+
+    clock.run(drive(world, 1, clients, lambda r: r.true_pose.x > 24, 100, sample))
+    assert [(d.side, round(d.centre + world.start.x)) for d in finder.doors] == [("left", 17)]
+    assert max(cells) > 0 and cells[-1] == 0
+
+
 def test_door_finder_reports_no_door_along_a_plain_wall() -> None:
     world = World.from_toml(WORLDS / "two_doors.toml")
     data = world.spec.model_dump()

@@ -8,6 +8,8 @@ wall from the sonar readings and steers the robot through it.
     centre, STOP, TURN-LEFT / TURN-RIGHT towards it (to 90 degrees off the
     hallway, in steps of ``max_turn``), then GO-FRWD for ``through_distance``.
     Before a door is confirmed, and after passing one, it issues nothing.
+:Status: succeeded once through a door (its phases: :class:`DoorPhase`, their
+    transitions in :data:`TRANSITIONS`); detached on its way, it gives that door up.
 
 How a door is found (:class:`GapDetector`, pure, no server)
 -----------------------------------------------------------
@@ -30,17 +32,27 @@ from __future__ import annotations
 import math
 import statistics
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..commands import Command
-from ..frames import Frame
-from ..robot import SONAR_COUNT, Motion, Pose, SonarScan, sonar_angles
+from ..frames import Behaviour, Frame, Status
+from ..robot import SONAR_COUNT, Motion, Pose, RobotState, SonarScan, sonar_angles
 from ..sensors.sonar import RING_RADIUS
 
-__all__ = ["PRIORITY", "Door", "DoorFinder", "DoorFinderConfig", "GapDetector"]
+__all__ = [
+    "PRIORITY",
+    "TRANSITIONS",
+    "Door",
+    "DoorFinder",
+    "DoorFinderConfig",
+    "DoorPhase",
+    "GapDetector",
+]
 
 PRIORITY = 5
 NAME = "Door Finder"
@@ -68,6 +80,11 @@ class DoorFinderConfig(BaseModel):
     critical_angle: Annotated[float, Field(gt=0, le=90)] = 40.0
     """the sonar model: a ray further than this from a surface's normal gets no echo"""
     wall_samples: Annotated[int, Field(ge=1)] = 15
+    memory: Annotated[float, Field(gt=0)] = 15.0
+    """m: open evidence (and a reported door's cells) further than this behind the
+    robot is forgotten, so that a long run keeps a bounded memory"""
+    keep_doors: Annotated[int, Field(ge=1)] = 100
+    """the doors found that ``doors`` keeps (the latest)"""
     steer: bool = True
     """False: only find doors (``doors``), never command"""
     align_speed: Annotated[float, Field(gt=0)] = 0.1
@@ -104,7 +121,7 @@ class GapDetector:
             -1: deque(maxlen=c.wall_samples),
         }
         self._open: dict[int, dict[int, int]] = {1: {}, -1: {}}
-        self.doors: list[Door] = []
+        self.doors: deque[Door] = deque(maxlen=c.keep_doors)
 
     def wall(self, side: int) -> float | None:
         samples = self._walls[side]
@@ -130,8 +147,20 @@ class GapDetector:
             for cell in cells:
                 counts[cell] = counts.get(cell, 0) + 1
             found.extend(self._runs(side, pose.x, wall, time))
+            self._forget(counts, pose.x)
         self.doors.extend(found)
         return found
+
+    @property
+    def cells(self) -> int:
+        """How many cells hold open evidence (or a reported door's mark)."""
+        return sum(len(counts) for counts in self._open.values())
+
+    def _forget(self, counts: dict[int, int], x: float) -> None:
+        """Drop the cells more than ``memory`` behind ``x``."""
+        behind = math.floor((x - self.config.memory) / CELL)
+        for cell in [cell for cell in counts if cell < behind]:  # a few dozen at most
+            del counts[cell]
 
     def _ring(self, i: int, pose: Pose) -> tuple[float, float, float]:
         angle = pose.heading + _BEARINGS[i]
@@ -196,9 +225,35 @@ class GapDetector:
         return found
 
 
-class DoorFinder:
+class DoorPhase(StrEnum):
+    """Where the door finder is on its way through a door (see
+    :data:`TRANSITIONS`)."""
+
+    SEARCH = "search"
+    ALIGN = "align"
+    STOP = "stop"
+    TURN = "turn"
+    THROUGH = "through"
+    DONE = "done"
+
+
+TRANSITIONS: dict[DoorPhase, tuple[DoorPhase, str]] = {
+    DoorPhase.SEARCH: (DoorPhase.ALIGN, "a door is confirmed (and ``steer``)"),
+    DoorPhase.ALIGN: (DoorPhase.STOP, "abeam of the door's centre"),
+    DoorPhase.STOP: (DoorPhase.TURN, "the robot is stopped"),
+    DoorPhase.TURN: (DoorPhase.THROUGH, "facing the door, within ``turn_tolerance``"),
+    DoorPhase.THROUGH: (DoorPhase.DONE, "``through_distance`` travelled"),
+}
+"""Every transition, one per phase: the next phase and what ends this one.  A
+phase that ends hands the same frame to the next; DONE is the end (succeeded)."""
+
+_Step = tuple[bool, Command | None]
+"""What a phase makes of a frame: whether it has ended, and its command."""
+
+
+class DoorFinder(Behaviour):
     """``react(frame)``: finds doors (``doors``) and, if ``steer``, goes through
-    the first one it finds."""
+    the first one it finds.  Its ``status`` is succeeded once through it."""
 
     def __init__(
         self,
@@ -210,61 +265,87 @@ class DoorFinder:
         self.detector = GapDetector(self.config)
         self.name = name
         self.priority = priority
-        self.phase = "search"
+        self.phase = DoorPhase.SEARCH
         self.target: Door | None = None
-        self.passed = False
         self._rotated_at = -1.0
         self._through_from: Pose | None = None
+        self._steps: dict[DoorPhase, Callable[[Frame, RobotState], _Step]] = {
+            DoorPhase.SEARCH: self._search,
+            DoorPhase.ALIGN: self._align,
+            DoorPhase.STOP: self._stop,
+            DoorPhase.TURN: self._turn,
+            DoorPhase.THROUGH: self._through,
+        }
 
     @property
     def doors(self) -> list[Door]:
-        return self.detector.doors
+        """The doors found so far (the last ``keep_doors``)."""
+        return list(self.detector.doors)
+
+    def on_detach(self) -> None:
+        """Called when detached: a passage under way is given up (attached again,
+        it searches for the next door)."""
+        if self.phase is not DoorPhase.DONE:
+            self.phase, self.target = DoorPhase.SEARCH, None
 
     def react(self, frame: Frame) -> Command | None:
-        state, scan = frame.state, frame.sonar
+        state = frame.state
         if state is None:
             return None
         if state.motion is Motion.ROTATING:
             self._rotated_at = frame.time
-        if self.phase == "search":
-            if scan is None or state.motion is Motion.ROTATING or scan.times[0] <= self._rotated_at:
-                return None
-            found = self.detector.feed(scan, scan.pose, frame.time)
-            if found and self.config.steer:
-                self.target = found[0]
-                self.phase = "align"
-            else:
-                return None
-        return self._steer(frame, state.pose, state.motion)
+        while self.phase is not DoorPhase.DONE:
+            ended, command = self._steps[self.phase](frame, state)
+            if not ended:
+                return command
+            self.phase = TRANSITIONS[self.phase][0]
+            if self.phase is DoorPhase.THROUGH:
+                self._through_from = state.pose
+            elif self.phase is DoorPhase.DONE:
+                self.status = Status.SUCCEEDED
+        return None
 
-    def _steer(self, frame: Frame, pose: Pose, motion: Motion) -> Command | None:
+    # -- the phases, one step each (see TRANSITIONS) ------------------------------
+
+    def _search(self, frame: Frame, state: RobotState) -> _Step:
+        scan = frame.sonar
+        if scan is None or state.motion is Motion.ROTATING or scan.times[0] <= self._rotated_at:
+            return False, None
+        found = self.detector.feed(scan, scan.pose, frame.time)
+        if found and self.config.steer:
+            self.target = found[0]
+            return True, None
+        return False, None
+
+    def _align(self, frame: Frame, state: RobotState) -> _Step:
         c, door = self.config, self.target
         assert door is not None
-        if self.phase == "align":
-            error = pose.x - door.centre
-            if abs(error) > c.align_tolerance:
-                speed = c.align_speed
-                return Command.go_backward(speed) if error > 0 else Command.go_forward(speed)
-            self.phase = "stop"
-        if self.phase == "stop":
-            if motion is not Motion.STOPPED:
-                return Command.stop()
-            self.phase = "turn"
-        if self.phase == "turn":
-            if motion is Motion.ROTATING:
-                return None
-            goal = math.pi / 2 if door.side == "left" else -math.pi / 2
-            error = math.degrees(math.remainder(goal - pose.heading, math.tau))
-            if abs(error) > c.turn_tolerance:
-                angle = min(abs(error), c.max_turn)  # in steps: the server's deadman
-                return Command.turn_left(angle) if error > 0 else Command.turn_right(angle)
-            self.phase = "through"
-            self._through_from = pose
-        if self.phase == "through":
-            start = self._through_from
-            assert start is not None
-            if math.hypot(pose.x - start.x, pose.y - start.y) < c.through_distance:
-                return Command.go_forward(c.through_speed)
-            self.phase = "done"
-            self.passed = True
-        return None
+        error = state.pose.x - door.centre
+        if abs(error) <= c.align_tolerance:
+            return True, None
+        speed = c.align_speed
+        return False, Command.go_backward(speed) if error > 0 else Command.go_forward(speed)
+
+    def _stop(self, frame: Frame, state: RobotState) -> _Step:
+        if state.motion is Motion.STOPPED:
+            return True, None
+        return False, Command.stop()
+
+    def _turn(self, frame: Frame, state: RobotState) -> _Step:
+        c, door, pose = self.config, self.target, state.pose
+        assert door is not None
+        if state.motion is Motion.ROTATING:
+            return False, None
+        goal = math.pi / 2 if door.side == "left" else -math.pi / 2
+        error = math.degrees(math.remainder(goal - pose.heading, math.tau))
+        if abs(error) <= c.turn_tolerance:
+            return True, None
+        angle = min(abs(error), c.max_turn)  # in steps: the server's deadman
+        return False, Command.turn_left(angle) if error > 0 else Command.turn_right(angle)
+
+    def _through(self, frame: Frame, state: RobotState) -> _Step:
+        start, pose = self._through_from, state.pose
+        assert start is not None
+        if math.hypot(pose.x - start.x, pose.y - start.y) >= self.config.through_distance:
+            return True, None
+        return False, Command.go_forward(self.config.through_speed)

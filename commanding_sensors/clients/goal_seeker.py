@@ -7,6 +7,7 @@ goal location, from odometry.
     ``turn_above``, at most once every ``period`` seconds (so that collision
     avoidance, which outranks it, gets the robot clear of a wall before it turns
     back); STOP on every frame once within ``tolerance`` of the goal.
+:Status: succeeded once within ``tolerance`` of the goal (attached again: running).
 
 The goal is in the odometry frame, which starts at the robot's pose at its last
 RESET; :func:`goal_in_odometry` converts a world goal for a robot starting at a
@@ -20,8 +21,8 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..commands import Command
-from ..frames import Frame
+from ..commands import Command, CommandName
+from ..frames import Behaviour, Frame, Status
 from ..robot import Motion, Pose
 
 __all__ = ["PRIORITY", "GoalSeeker", "SeekerConfig", "goal_in_odometry", "steer"]
@@ -54,12 +55,14 @@ def goal_in_odometry(start: Pose, goal: tuple[float, float]) -> tuple[float, flo
     return c * dx + s * dy, -s * dx + c * dy
 
 
-def steer(pose: Pose, goal: tuple[float, float], config: SeekerConfig) -> tuple[str, float] | None:
-    """``("STOP", 0)`` at the goal, ``("TURN-LEFT" | "TURN-RIGHT", degrees)`` when
-    off course, ``None`` when on course."""
+def steer(
+    pose: Pose, goal: tuple[float, float], config: SeekerConfig
+) -> tuple[CommandName, float] | None:
+    """``(STOP, 0)`` at the goal, ``(TURN_LEFT | TURN_RIGHT, degrees)`` when off
+    course (a :class:`CommandName` and an angle), ``None`` when on course."""
     dx, dy = goal[0] - pose.x, goal[1] - pose.y
     if math.hypot(dx, dy) < config.tolerance:
-        return "STOP", 0.0
+        return CommandName.STOP, 0.0
     distance = math.hypot(dx, dy)
     error = math.degrees(math.remainder(math.atan2(dy, dx) - pose.heading, math.tau))
     # Tolerated: what keeps the pass within `miss` of the goal, at most turn_above.
@@ -67,10 +70,10 @@ def steer(pose: Pose, goal: tuple[float, float], config: SeekerConfig) -> tuple[
     if abs(error) <= max(tolerated, 2.0):
         return None
     angle = min(abs(error), config.max_turn)
-    return ("TURN-LEFT" if error > 0 else "TURN-RIGHT"), angle
+    return (CommandName.TURN_LEFT if error > 0 else CommandName.TURN_RIGHT), angle
 
 
-class GoalSeeker:
+class GoalSeeker(Behaviour):
     """``react(frame)``: towards ``goal`` (odometry frame)."""
 
     def __init__(
@@ -84,7 +87,11 @@ class GoalSeeker:
         self.config = config or SeekerConfig()
         self.name = name
         self.priority = priority
-        self.reached = False
+        self.on_attach()
+
+    def on_attach(self) -> None:
+        """Called when attached (and once when made): running, no turn made yet."""
+        self.status = Status.RUNNING
         self._turned_at = -math.inf
 
     def react(self, frame: Frame) -> Command | None:
@@ -95,10 +102,12 @@ class GoalSeeker:
         if action is None:
             return None
         name, angle = action
-        if name == "STOP":
-            self.reached = True
+        if name is CommandName.STOP:
+            self.status = Status.SUCCEEDED
             return Command.stop()
         if state.motion is Motion.STOPPED or frame.time - self._turned_at < self.config.period:
             return None
         self._turned_at = frame.time
-        return Command.turn_left(angle) if name == "TURN-LEFT" else Command.turn_right(angle)
+        if name is CommandName.TURN_LEFT:
+            return Command.turn_left(angle)
+        return Command.turn_right(angle)

@@ -7,18 +7,23 @@ changes their priorities at run time (the paper's conclusion).
 
 Its logic is data: an ordered list of :class:`Phase` (a name, the clients active
 with their priorities, and a condition that ends it, a pure function of the frame).
-Entering a phase attaches the clients it adds, detaches those it drops and
-re-prioritises those it keeps.  :class:`Halt` is a client that stops the robot.
+Entering a phase attaches the clients it adds, detaches those it drops (their
+``on_detach`` is called) and re-prioritises those it keeps.  Attaching the
+supervisor enters the first phase; detaching it (or closing the hub) detaches the
+clients it attached.  A phase may end on a client's status
+(``until=lambda frame: finder.status is Status.SUCCEEDED``).  :class:`Halt` is a
+client that stops the robot.
 """
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from ..commands import Command
-from ..frames import Frame, Reactor
+from ..frames import Behaviour, Frame, Reactor
 from ..sensing import Attached, SensorHub
 
 __all__ = ["PRIORITY", "Halt", "Phase", "Supervisor"]
@@ -52,11 +57,11 @@ class Halt:
         return self.command
 
 
-class Supervisor:
+class Supervisor(Behaviour):
     """Runs ``phases`` in order over the clients in ``registry`` (name -> reactor).
 
     Attach it like any client (``hub.attach(supervisor)``) after creating it with
-    the hub; it enters the first phase at once.  ``on_phase(phase)`` is called on
+    the hub; it enters the first phase then.  ``on_phase(phase)`` is called on
     each change (for printing).
     """
 
@@ -84,7 +89,18 @@ class Supervisor:
         self.active: dict[str, Attached] = {}
         self.index = -1
         self.history: list[tuple[float, str]] = []
-        self._enter(0, 0.0)
+
+    def on_attach(self) -> None:
+        """Called when attached, before the supervisor's own client connects: it
+        enters the first phase (attaching that phase's clients)."""
+        self._enter(0, asyncio.get_running_loop().time())
+
+    def on_detach(self) -> None:
+        """Called when detached or when the hub closes: it detaches every client it
+        attached, last attached first."""
+        while self.active:
+            _, attached = self.active.popitem()
+            attached.detach()
 
     @property
     def phase(self) -> Phase:
