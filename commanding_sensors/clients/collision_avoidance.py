@@ -361,15 +361,13 @@ class CollisionAvoidance(Behaviour):
         left, right, frwd, bkwd = distances.labels
         blocked = (frwd if motion is Motion.FORWARD else bkwd) == "c"
         if not blocked:
-            scan = frame.sonar
-            if scan is None or scan.times[0] <= self._rotated_at:
-                return None  # fired (partly) while turning: the sides are not to be trusted yet
+            if not self._sides_trusted(frame):
+                return None
             if self._shift is not None:
                 return self._shift_step(left, right, frame.time)
-            if motion is Motion.FORWARD and left == right == "c":
-                centring = self._centre(distances, frame.time)
-                if centring is not None:
-                    return centring
+            centring = self._centre(distances, motion, frame.time)
+            if centring is not None:
+                return centring
         self._shift = None  # an obstacle ahead: the table takes over
         return self._table_1(distances, motion, blocked, frame.time)
 
@@ -390,6 +388,12 @@ class CollisionAvoidance(Behaviour):
                 return self._turn(away, self.config.turn_angle)
         return None
 
+    def _sides_trusted(self, frame: Frame) -> bool:
+        """False for a scan fired (partly) while turning: the sides are not to be
+        trusted yet."""
+        scan = frame.sonar
+        return scan is not None and scan.times[0] > self._rotated_at
+
     def _shift_step(self, left: str, right: str, now: float) -> Command | None:
         """A shift under way (a turn away from a close side with the way ahead
         clear): nothing until it ends, then the turn back."""
@@ -402,11 +406,13 @@ class CollisionAvoidance(Behaviour):
         self._shift = None
         return self._turn(shift.back, self.config.shift_angle * part)
 
-    def _centre(self, distances: Distances, now: float) -> Command | None:
-        """In a narrow passage Table 1 has nothing to say (both sides close): keep
-        to the middle by a small turn away from the nearer side, now and then."""
+    def _centre(self, distances: Distances, motion: Motion, now: float) -> Command | None:
+        """In a narrow passage (moving forward, both sides close, the way ahead
+        clear) Table 1 has nothing to say: keep to the middle by a small turn away
+        from the nearer side, now and then."""
         cfg = self.config
-        if now - self._centred_at < cfg.centre_period:
+        narrow = motion is Motion.FORWARD and distances.left.label == distances.right.label == "c"
+        if not narrow or now - self._centred_at < cfg.centre_period:
             return None
         turn = centring_turn(distances.left.range, distances.right.range, cfg.centre_margin)
         if turn is None:
