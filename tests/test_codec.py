@@ -12,8 +12,8 @@ from commanding_sensors.serial.codec import Codec, Malformed
 from commanding_sensors.serial.framing import (
     OVERHEAD,
     SYNC,
-    Frame,
     FrameDecoder,
+    WireFrame,
     crc16,
     encode_frame,
 )
@@ -66,7 +66,7 @@ def test_every_message_round_trips(message: Message) -> None:
 
 
 def test_frame_layout() -> None:
-    wire = encode_frame(Frame(0x12, 0x0102, b"\x00\x04\x93\xe0"))
+    wire = encode_frame(WireFrame(0x12, 0x0102, b"\x00\x04\x93\xe0"))
     assert wire[:2] == SYNC
     assert wire[2:7] == bytes([4, 4 ^ 0xFF, 0x12, 0x01, 0x02])
     assert wire[7:11] == b"\x00\x04\x93\xe0"
@@ -74,8 +74,8 @@ def test_frame_layout() -> None:
     assert len(wire) == 4 + OVERHEAD
 
 
-def stream_of(count: int) -> tuple[list[Frame], bytes]:
-    frames = [Frame(0x20 + i % 4, i, bytes(range(i % 7))) for i in range(count)]
+def stream_of(count: int) -> tuple[list[WireFrame], bytes]:
+    frames = [WireFrame(0x20 + i % 4, i, bytes(range(i % 7))) for i in range(count)]
     return frames, b"".join(encode_frame(f) for f in frames)
 
 
@@ -111,21 +111,21 @@ def test_corrupt_frame_is_rejected_and_the_next_one_kept(caplog: pytest.LogCaptu
 
 def test_oversized_and_bad_header_are_rejected() -> None:
     decoder = FrameDecoder(max_payload=8)
-    big = encode_frame(Frame(1, 1, bytes(9)))
-    small = encode_frame(Frame(1, 2, b"ok"))
-    assert decoder.feed(big + small) == [Frame(1, 2, b"ok")]
+    big = encode_frame(WireFrame(1, 1, bytes(9)))
+    small = encode_frame(WireFrame(1, 2, b"ok"))
+    assert decoder.feed(big + small) == [WireFrame(1, 2, b"ok")]
     assert decoder.stats.oversized == 1
     lying = bytearray(small)
     lying[3] ^= 0x01  # LEN_CHK no longer matches LEN
-    assert decoder.feed(bytes(lying) + small) == [Frame(1, 2, b"ok")]
+    assert decoder.feed(bytes(lying) + small) == [WireFrame(1, 2, b"ok")]
     assert decoder.stats.header_errors == 1
 
 
 def test_encode_refuses_out_of_range_fields() -> None:
     with pytest.raises(ValueError):
-        encode_frame(Frame(1, 70000, b""))
+        encode_frame(WireFrame(1, 70000, b""))
     with pytest.raises(ValueError):
-        encode_frame(Frame(1, 1, bytes(256)))
+        encode_frame(WireFrame(1, 1, bytes(256)))
     with pytest.raises(ValueError):
         LABMATE.encode(Sonars(0.0, Pose(0, 0, 0), (math.nan,), (0.0,)))
     with pytest.raises(ValueError):
@@ -157,7 +157,7 @@ def test_bad_payloads_are_malformed_not_raised(type_: int, payload: bytes, unkno
     with pytest.raises(ProtocolError):
         LABMATE.decode(type_, payload)
     codec = Codec()
-    [received] = codec.feed(encode_frame(Frame(type_, 7, payload)))
+    [received] = codec.feed(encode_frame(WireFrame(type_, 7, payload)))
     assert isinstance(received.message, Malformed)
     assert received.message.unknown_type is unknown
     assert codec.malformed == 1

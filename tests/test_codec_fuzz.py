@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from commanding_sensors import Command, Motion, Pose
 from commanding_sensors.serial.codec import Codec
-from commanding_sensors.serial.framing import Frame, FrameDecoder, encode_frame
+from commanding_sensors.serial.framing import FrameDecoder, WireFrame, encode_frame
 from commanding_sensors.serial.messages import (
     LABMATE,
     Bumpers,
@@ -36,7 +36,7 @@ FUZZ = settings(
 )
 
 frames = st.builds(
-    Frame,
+    WireFrame,
     st.integers(0, 255),
     st.integers(0, 0xFFFF),
     st.binary(max_size=40),
@@ -92,7 +92,7 @@ def test_decode_raises_only_protocol_error(type_: int, payload: bytes) -> None:
 
 @FUZZ
 @given(st.lists(frames, max_size=6), st.data())
-def test_frames_survive_any_chunking(sent: list[Frame], data: st.DataObject) -> None:
+def test_frames_survive_any_chunking(sent: list[WireFrame], data: st.DataObject) -> None:
     wire = b"".join(encode_frame(f) for f in sent)
     cuts = sorted(data.draw(st.lists(st.integers(0, len(wire)), max_size=8)))
     decoder = FrameDecoder()
@@ -141,7 +141,9 @@ def test_messages_round_trip_to_wire_precision(message: Message) -> None:
 
 @FUZZ
 @given(st.lists(frames, min_size=1, max_size=5), st.data())
-def test_one_corrupted_byte_loses_exactly_its_frame(sent: list[Frame], data: st.DataObject) -> None:
+def test_one_corrupted_byte_loses_exactly_its_frame(
+    sent: list[WireFrame], data: st.DataObject
+) -> None:
     wires = [encode_frame(f) for f in sent]
     wire = bytearray(b"".join(wires))
     at = data.draw(st.integers(0, len(wire) - 1))
@@ -159,7 +161,7 @@ def test_one_corrupted_byte_loses_exactly_its_frame(sent: list[Frame], data: st.
 
 @FUZZ
 @given(st.lists(frames, min_size=1, max_size=5), st.data())
-def test_mutated_streams_yield_only_sent_frames(sent: list[Frame], data: st.DataObject) -> None:
+def test_mutated_streams_yield_only_sent_frames(sent: list[WireFrame], data: st.DataObject) -> None:
     wire = bytearray(b"".join(encode_frame(f) for f in sent))
     for _ in range(data.draw(st.integers(1, 6))):
         at = data.draw(st.integers(0, len(wire)))

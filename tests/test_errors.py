@@ -14,10 +14,7 @@ import commanding_sensors
 from commanding_sensors.errors import CommandingSensorsError, explain, where
 
 # Defined in a module another part of issue 10 rewrites; each to go under the base.
-NOT_YET = {
-    "commanding_sensors.sensors.logical.InputFailed",
-    "commanding_sensors.sensors.logical.SensorFailed",
-}
+NOT_YET: set[str] = set()
 
 
 def _library_exceptions() -> list[type[BaseException]]:

@@ -24,7 +24,7 @@ from commanding_sensors.robot import RobotLimits
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import LinkState, SerialRobot
 from commanding_sensors.serial.emulator import Emulator, serve
-from commanding_sensors.serial.framing import Frame, encode_frame
+from commanding_sensors.serial.framing import WireFrame, encode_frame
 from commanding_sensors.serial.messages import WIRE_MAX, WIRE_MIN_TURN, Execute
 from commanding_sensors.serial.relay import Faults, FaultyRelay
 from commanding_sensors.testing import RecordingRobot
@@ -208,10 +208,10 @@ def test_a_flood_of_garbage_costs_a_few_warnings(caplog: pytest.LogCaptureFixtur
     """Issue 9, attack 18: garbage frames into the emulator.  Every one is counted;
     a warning is logged for the 1st, 10th, 100th... of each kind."""
     emulator = Emulator(RecordingRobot(), watchdog=None)
-    good = encode_frame(Frame(0x12, 1, b"\x00\x00\x00\x01"))
+    good = encode_frame(WireFrame(0x12, 1, b"\x00\x00\x00\x01"))
     bad = bytearray(good)
     bad[-1] ^= 0xFF  # a CRC error
-    garbage = bytes(bad) * 20_000 + encode_frame(Frame(0x12, 2, b"\x00")) * 5_000
+    garbage = bytes(bad) * 20_000 + encode_frame(WireFrame(0x12, 2, b"\x00")) * 5_000
 
     async def feed() -> None:
         emulator.feed(garbage)

@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
+from ..errors import CommandingSensorsError
 from ..frames import Frame
 
 __all__ = [
@@ -34,11 +35,11 @@ __all__ = [
 V = TypeVar("V")
 
 
-class InputFailed(Exception):
+class InputFailed(CommandingSensorsError):
     """A program cannot run on this frame: the message names the failed input."""
 
 
-class SensorFailed(RuntimeError):
+class SensorFailed(CommandingSensorsError, RuntimeError):
     """Every program of a logical sensor failed on this frame."""
 
 

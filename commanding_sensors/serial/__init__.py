@@ -13,7 +13,7 @@ once, still without I/O), then the asyncio shells: :mod:`.driver`
 from .codec import Codec, Malformed, Received
 from .driver import LinkState, LinkStats, SerialRobot
 from .emulator import Emulator, Served, serve
-from .framing import Frame, FrameDecoder, FramingStats, crc16, encode_frame
+from .framing import FrameDecoder, FramingStats, WireFrame, crc16, encode_frame
 from .link import PseudoTerminal
 from .messages import LABMATE, LabmateMessages, MessageSet, ProtocolError
 from .relay import Faults, FaultyRelay
@@ -26,7 +26,6 @@ __all__ = [
     "Emulator",
     "Faults",
     "FaultyRelay",
-    "Frame",
     "FrameDecoder",
     "FramingStats",
     "LabmateMessages",
@@ -40,6 +39,7 @@ __all__ = [
     "Received",
     "SerialRobot",
     "Served",
+    "WireFrame",
     "crc16",
     "encode_frame",
     "serve",

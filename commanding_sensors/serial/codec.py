@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
-from .framing import MAX_PAYLOAD, Frame, FrameDecoder, FramingStats, encode_frame, worth_logging
+from .framing import MAX_PAYLOAD, FrameDecoder, FramingStats, WireFrame, encode_frame, worth_logging
 from .messages import LABMATE, Message, MessageSet, ProtocolError, UnknownType
 
 log = logging.getLogger(__name__)
@@ -54,7 +54,7 @@ class Codec:
     def encode(self, seq: int, message: Message) -> bytes:
         """The frame carrying ``message`` with sequence number ``seq``."""
         type_, payload = self.messages.encode(message)
-        return encode_frame(Frame(type_, seq, payload))
+        return encode_frame(WireFrame(type_, seq, payload))
 
     def feed(self, data: bytes) -> list[Received]:
         """Add ``data``; return what the frames it completes carry, in order."""

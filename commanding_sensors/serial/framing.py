@@ -59,7 +59,7 @@ def worth_logging(count: int) -> bool:
 
 
 @dataclass(frozen=True, slots=True)
-class Frame:
+class WireFrame:
     """One frame: a message ``type`` (0..255), a ``seq`` (0..65535) and its payload."""
 
     type: int
@@ -67,7 +67,7 @@ class Frame:
     payload: bytes = b""
 
 
-def encode_frame(frame: Frame) -> bytes:
+def encode_frame(frame: WireFrame) -> bytes:
     """The frame's bytes on the wire.  Raises ``ValueError`` for a field out of range
     (a bug in the caller, never in what a peer sent)."""
     n = len(frame.payload)
@@ -96,7 +96,7 @@ class FramingStats:
 
 
 class FrameDecoder:
-    """Bytes in, :class:`Frame` objects out.  Never raises on any input.
+    """Bytes in, :class:`WireFrame` objects out.  Never raises on any input.
 
     ``max_payload`` (at most 255) is the longest payload accepted; a header that
     announces more is an *oversized* frame.  After any error the decoder drops the
@@ -116,11 +116,11 @@ class FrameDecoder:
         """Bytes held back as the start of a frame not complete yet."""
         return len(self._buffer)
 
-    def feed(self, data: bytes) -> list[Frame]:
+    def feed(self, data: bytes) -> list[WireFrame]:
         """Add ``data``; return the frames completed by it, in order."""
         buf = self._buffer
         buf += data
-        frames: list[Frame] = []
+        frames: list[WireFrame] = []
         while True:
             start = buf.find(SYNC)
             if start < 0:
@@ -145,7 +145,7 @@ class FrameDecoder:
             if crc != crc16(bytes(buf[2 : end - CRC.size])):
                 self._reject("checksum_errors", f"CRC mismatch in a {n}-byte frame (seq {seq})")
                 continue
-            frames.append(Frame(type_, seq, bytes(buf[HEADER.size : end - CRC.size])))
+            frames.append(WireFrame(type_, seq, bytes(buf[HEADER.size : end - CRC.size])))
             self.stats.frames += 1
             del buf[:end]
 
