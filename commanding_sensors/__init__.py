@@ -37,7 +37,7 @@ from .clients import (
 )
 from .commands import Command, CommandName, Outcome, Priority, Submission, Verdict
 from .errors import CommandingSensorsError
-from .frames import Frame, Reactor
+from .frames import Behaviour, Frame, Reactor, Status, status_of
 from .robot import (
     BumperState,
     CommandOutOfLimits,
@@ -80,6 +80,7 @@ from .server import (
 from .sim import SimConfig, SimulatedRobot, Telemetry, World, WorldError
 
 __all__ = [
+    "Behaviour",
     "BumperState",
     "Client",
     "ClientDisconnected",
@@ -127,6 +128,7 @@ __all__ = [
     "SimConfig",
     "SimulatedRobot",
     "SonarScan",
+    "Status",
     "Submission",
     "Subscription",
     "Supervisor",
@@ -138,4 +140,5 @@ __all__ = [
     "clock",
     "goal_in_odometry",
     "sonar_angles",
+    "status_of",
 ]

@@ -79,9 +79,9 @@ async def main(seed: int, realtime: bool, quiet: bool, duration: float) -> int:
         ),
         Phase("halt", {"Collision Avoidance": 1, "Halt": 2}),
     ]
-    async with Server(robot) as server:
+    async with Server(robot) as server, asyncio.TaskGroup() as tasks:
         stream = server.subscribe()
-        printer = asyncio.create_task(show(stream, quiet))
+        tasks.create_task(show(stream, quiet))  # ends when the stream is closed
         print("Server starts as process 0")
         async with SensorHub(server) as hub:
             loop = asyncio.get_running_loop()
@@ -99,7 +99,6 @@ async def main(seed: int, realtime: bool, quiet: bool, duration: float) -> int:
                     await halted.wait()
             await asyncio.sleep(2.0)  # the halt client stops the robot
         stream.close()
-        await printer
     pose = robot.true_pose
     passed = finder.status is Status.SUCCEEDED
     hits = len(robot.telemetry.of_kind("collision"))
