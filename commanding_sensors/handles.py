@@ -12,7 +12,7 @@ from __future__ import annotations
 import asyncio
 from collections import deque
 from collections.abc import Awaitable
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Generic, Protocol, TypeVar, overload
 
 from .arbitration import ClientEntry, ExitEntry, LockEntry, Pending, valid_priority
 from .commands import Command, Verdict
@@ -22,6 +22,31 @@ if TYPE_CHECKING:
     from .server import Decision, ServerRecord
 
 __all__ = ["Client", "EmergencyExit", "Hold", "Lock", "ServerPort", "Subscription"]
+
+T = TypeVar("T")
+
+
+class _Read(Generic[T]):
+    """A read-only attribute of a handle that is its core entry's attribute of the
+    same name (the core's state is the one truth; the handle only shows it)."""
+
+    def __init__(self, doc: str = "") -> None:
+        self.__doc__ = doc
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self._name = name
+
+    @overload
+    def __get__(self, handle: None, owner: type) -> _Read[T]: ...
+
+    @overload
+    def __get__(self, handle: object, owner: type) -> T: ...
+
+    def __get__(self, handle: object, owner: type) -> T | _Read[T]:
+        if handle is None:
+            return self
+        value: T = getattr(handle._entry, self._name)  # type: ignore[attr-defined]
+        return value
 
 
 class ServerPort(Protocol):
@@ -65,13 +90,11 @@ class Client:
         self.server = server
         self._entry = entry
 
-    @property
-    def name(self) -> str:
-        return self._entry.name
-
-    @property
-    def id(self) -> int:
-        return self._entry.id
+    name: _Read[str] = _Read()
+    id: _Read[int] = _Read()
+    connected: _Read[bool] = _Read()
+    accepted: _Read[int] = _Read("How many of its commands were accepted.")
+    rejected: _Read[int] = _Read("How many of its commands lost their decision.")
 
     @property
     def priority(self) -> int:
@@ -80,20 +103,6 @@ class Client:
     @priority.setter
     def priority(self, priority: int) -> None:
         self._entry.priority = valid_priority(priority)
-
-    @property
-    def connected(self) -> bool:
-        return self._entry.connected
-
-    @property
-    def accepted(self) -> int:
-        """How many of its commands were accepted."""
-        return self._entry.accepted
-
-    @property
-    def rejected(self) -> int:
-        """How many of its commands lost their decision."""
-        return self._entry.rejected
 
     def __repr__(self) -> str:
         return f"Client({self.name!r}, id={self.id}, priority={self.priority})"
@@ -139,17 +148,9 @@ class Lock:
         self.server = server
         self._entry = entry
 
-    @property
-    def priority(self) -> int:
-        return self._entry.priority
-
-    @property
-    def owner(self) -> str:
-        return self._entry.owner
-
-    @property
-    def engaged(self) -> bool:
-        return self._entry.engaged
+    priority: _Read[int] = _Read()
+    owner: _Read[str] = _Read()
+    engaged: _Read[bool] = _Read()
 
     def release(self) -> None:
         self.server.release_lock(self)
@@ -201,23 +202,10 @@ class EmergencyExit:
         self.server = server
         self._entry = entry
 
-    @property
-    def name(self) -> str:
-        return self._entry.name
-
-    @property
-    def triggered(self) -> bool:
-        return self._entry.triggered
-
-    @property
-    def reason(self) -> str:
-        """The reason given at the last trigger."""
-        return self._entry.reason
-
-    @property
-    def count(self) -> int:
-        """How many times it was triggered."""
-        return self._entry.count
+    name: _Read[str] = _Read()
+    triggered: _Read[bool] = _Read()
+    reason: _Read[str] = _Read("The reason given at the last trigger.")
+    count: _Read[int] = _Read("How many times it was triggered.")
 
     async def trigger(self, reason: str = "") -> None:
         """Stop the robot now.
