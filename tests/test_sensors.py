@@ -100,7 +100,7 @@ def test_t_and_f_as_function_table_or_rules_interchangeably() -> None:
             for f in f_variants:
                 # CommandingSensor asks for an IntelligentSensor[object, E], which no
                 # IntelligentSensor[Measurement, E] is (R is invariant): a package type.
-                cs = CommandingSensor("stopper", IntelligentSensor("near-0", near, t), f, 2)  # type: ignore[arg-type]
+                cs = CommandingSensor("stopper", IntelligentSensor("near-0", near, t), f, 2)
                 out.append([None if (c := cs.react(fr)) is None else str(c.name) for fr in frames])
         return out
 

@@ -11,7 +11,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
-from pydantic import BaseModel
 
 from commanding_sensors import Server, World, clock
 from commanding_sensors.__main__ import main as cli
@@ -24,6 +23,7 @@ from commanding_sensors.tooling.replay import ReplayRobot
 from commanding_sensors.tooling.runner import Experiment, RunResult, parse_robot, run_sync
 from commanding_sensors.tooling.trace import (
     TRACE_VERSION,
+    AnyRecord,
     Trace,
     TraceEnd,
     TraceError,
@@ -71,7 +71,7 @@ def test_a_trace_round_trips_every_record(short_run: RunResult, trace_file: Path
     assert loaded.records == short_run.trace.records
     assert loaded.complete and loaded.end == _end(short_run)
     assert trace_file.read_text().splitlines()[-1].startswith('{"kind":"end"')
-    kinds = {r.kind for r in loaded.records}  # type: ignore[attr-defined]
+    kinds = {r.kind for r in loaded.records}
     assert {"verdict", "decision", "notice", "pose", "sonar", "state", "bumpers"} <= kinds
     # Sonar scans keep 'no echo' as infinity through JSON.
     assert any(any(r == float("inf") for r in s.ranges) for s in loaded.of_kind("sonar"))
@@ -204,7 +204,7 @@ def test_the_bumpers_are_traced_when_they_change_and_replayed_as_a_state(
     assert seen[4].pressed == next(b.pressed for b in bumpers if b.any)
 
 
-async def _replayed(trace: Trace, clients: Sequence[Reactor], seconds: float) -> list[BaseModel]:
+async def _replayed(trace: Trace, clients: Sequence[Reactor], seconds: float) -> list[AnyRecord]:
     """What the server says when ``clients`` are given ``trace``'s readings."""
     async with contextlib.AsyncExitStack() as stack:
         server = await stack.enter_async_context(Server(ReplayRobot(trace), seed=trace.header.seed))

@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 from ..commands import Command
 from ..frames import Frame
@@ -197,7 +197,7 @@ class CommandingSensor(Generic[E]):
     def __init__(
         self,
         name: str,
-        sense: IntelligentSensor[object, E] | Callable[[Frame], E | None],
+        sense: IntelligentSensor[Any, E] | Callable[[Frame], E | None],
         act: Callable[[E], Command | None],
         priority: int,
     ) -> None:

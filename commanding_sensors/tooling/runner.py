@@ -42,7 +42,7 @@ from ..sim import SimConfig, SimulatedRobot, World, WorldError
 from ..sim.sensors import SonarConfig
 from .figures import FiguresUnavailable, plot_trace
 from .live import LiveView, open_live_view
-from .trace import ClientEntry, Trace, TraceEnd, TraceHeader, TracingRobot, write_trace
+from .trace import AnyRecord, ClientEntry, Trace, TraceEnd, TraceHeader, TracingRobot, write_trace
 
 __all__ = ["Experiment", "RunResult", "main", "run", "run_sync"]
 
@@ -329,12 +329,12 @@ def _result(
             "start": list(start),
         },
     )
-    truth: list[BaseModel] = (
+    truth: list[AnyRecord] = (
         [r for r in sim.telemetry.records if r.kind in ("pose", "collision", "placed")]
         if kind == "sim"
         else []
     )
-    everything: list[BaseModel] = [*truth, *tracing.readings, *records]
+    everything: list[AnyRecord] = [*truth, *tracing.readings, *records]
     everything.sort(key=_time_of)
     result = RunResult(
         experiment=experiment,

@@ -86,7 +86,7 @@ class TraceEnd(BaseModel):
     reason: str = Field(min_length=1)
 
 
-TraceRecord = Annotated[
+AnyRecord = (
     TraceHeader
     | TraceEnd
     | Verdict
@@ -99,9 +99,11 @@ TraceRecord = Annotated[
     | RobotState
     | SonarScan
     | InfraredScan
-    | BumperState,
-    Field(discriminator="kind"),
-]
+    | BumperState
+)
+"""Every kind of record a trace holds (each has a ``kind`` literal)."""
+
+TraceRecord = Annotated[AnyRecord, Field(discriminator="kind")]
 _RECORD: TypeAdapter[TraceRecord] = TypeAdapter(TraceRecord)
 
 
@@ -110,7 +112,7 @@ class Trace:
     (``None`` if the trace has none: the run was cut short, or the file was)."""
 
     def __init__(
-        self, header: TraceHeader, records: Sequence[BaseModel], end: TraceEnd | None = None
+        self, header: TraceHeader, records: Sequence[AnyRecord], end: TraceEnd | None = None
     ) -> None:
         self.header = header
         self.records = list(records)
@@ -122,7 +124,7 @@ class Trace:
         return self.end is not None
 
     def of_kind(self, kind: str) -> list[Any]:
-        return [r for r in self.records if getattr(r, "kind", None) == kind]
+        return [r for r in self.records if r.kind == kind]
 
     @property
     def verdicts(self) -> list[Verdict]:
@@ -205,7 +207,7 @@ def read_trace(path: str | Path) -> Trace:
     records before it kept in ``error.trace``, or ``None`` if no header was read)."""
     path = Path(path)
     header: TraceHeader | None = None
-    records: list[BaseModel] = []
+    records: list[AnyRecord] = []
     end: TraceEnd | None = None
 
     def bad(number: int, why: str) -> TraceError:
