@@ -20,8 +20,8 @@ VIRTUAL_TIME_MODULES = {"test_server", "test_server_properties", "test_server_sa
 
 def pytest_asyncio_loop_factories(
     config: pytest.Config, item: pytest.Item
-) -> Mapping[str, Callable[[], asyncio.AbstractEventLoop]] | None:
+) -> Mapping[str, Callable[[], asyncio.AbstractEventLoop]]:
     module = getattr(item, "module", None)
     if module is not None and module.__name__.rpartition(".")[2] in VIRTUAL_TIME_MODULES:
         return {"virtual": VirtualEventLoop}
-    return None
+    return {"real": asyncio.new_event_loop}  # (the hook must name a loop for every test)
