@@ -1,11 +1,14 @@
-"""Steps per second of the simulator's full step, in a small and a large world.
+"""The simulator's full step, as a ratio to one plain numpy ray cast, in a small and
+a large world.
 
 A full step is what a simulated robot costs per physics tick when every sensor is
-read every tick: kinematics and the collision check, the whole 24-sonar ring (5
-rays per cone) and the 8 infrared sensors.  Single thread.  The two worlds are
-the same floor plan at the same density, one of about 50 segments and one of
-about 500: a grid of 5 x 5 m rooms with a box in each, the robot driving a
-circle in one room.  Prints one JSON line.
+read every tick: kinematics and the contact check, the whole 24-sonar ring (5
+rays per cone), the 8 infrared sensors and the 8 bumpers.  The *baseline* is one
+plain numpy expression casting 120 rays against every segment of the world (no
+grid, no culling), measured in the same run, so the ratio means the same on any
+machine.  Single thread.  The two worlds are the same floor plan at the same
+density, one of about 50 segments and one of about 500: a grid of 5 x 5 m rooms
+with a box in each, the robot driving a circle in one room.  Prints one JSON line.
 
     python -m benchmarks.simulator
 """
@@ -13,14 +16,18 @@ circle in one room.  Prints one JSON line.
 from __future__ import annotations
 
 import json
+import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from commanding_sensors.sim import SimulatedRobot, World
+from commanding_sensors.sim.geometry import FloatArray
 
 ROOM = 5.0
+BASELINE_RAYS = 120
 
 
 def building(nx: int, ny: int) -> World:
@@ -42,7 +49,42 @@ def building(nx: int, ny: int) -> World:
     return World.from_dict(data, source="<benchmark>")
 
 
-def steps_per_second(world: World, steps: int) -> float:
+def plain_cast(o: FloatArray, d: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """The baseline: nearest crossing of each ray ``o + t d`` with every segment
+    ``a -> b``, as one broadcast expression."""
+    e = b - a
+    denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]
+    rx, ry = a[None, :, 0] - o[:, None, 0], a[None, :, 1] - o[:, None, 1]
+    t = (rx * e[None, :, 1] - ry * e[None, :, 0]) / denom
+    u = (rx * d[:, None, 1] - ry * d[:, None, 0]) / denom
+    hit = (np.abs(denom) > 1e-12) & (t >= 0) & (u >= 0) & (u <= 1)
+    return np.asarray(np.where(hit, t, np.inf).min(axis=1))
+
+
+def seconds_per_call(call: Callable[[], object], repeat: int) -> float:
+    """The best of three timings of ``repeat`` calls, per call."""
+    best = math.inf
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(repeat):
+            call()
+        best = min(best, (time.perf_counter() - start) / repeat)
+    return best
+
+
+def baseline_seconds(world: World, repeat: int) -> float:
+    rng = np.random.default_rng(1)
+    x, y, _ = world.start
+    o = np.array([x, y]) + rng.uniform(-0.25, 0.25, (BASELINE_RAYS, 2))
+    angle = rng.uniform(-math.pi, math.pi, BASELINE_RAYS)
+    d = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    a, b = world.segments.a, world.segments.b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return seconds_per_call(lambda: plain_cast(o, d, a, b), repeat)
+
+
+def step_seconds(world: World, steps: int) -> float:
+    """One full step: the physics, the ring at the step's pose, infrared, bumpers."""
     robot = SimulatedRobot(world, seed=1)
     # Drive a circle of radius 0.5 m: VELOCITY without the event loop.
     robot._v_cmd, robot._w_cmd = 0.4, 0.8
@@ -51,31 +93,42 @@ def steps_per_second(world: World, steps: int) -> float:
     poses = np.empty((24, 3))
     for _ in range(200):  # warm the grid cache along the circle
         robot.step()
-    start = time.perf_counter()
-    for _ in range(steps):
+
+    def full_step() -> None:
         robot.step()
         pose = robot._true
         poses[:] = pose
         sensors.sonar_ranges(poses, rng)
         sensors.infrared_ranges(*pose, rng)
-    elapsed = time.perf_counter() - start
+        robot._pressed()
+
+    elapsed = seconds_per_call(full_step, steps)
     assert not robot.telemetry.of_kind("collision"), "the benchmark robot hit a wall"
-    return steps / elapsed
+    return elapsed
 
 
-def main(steps: int = 5000) -> None:
+def measure(world: World, steps: int) -> dict[str, float]:
+    step = step_seconds(world, steps)
+    baseline = baseline_seconds(world, steps)
+    return {"step_us": step * 1e6, "baseline_us": baseline * 1e6, "ratio": step / baseline}
+
+
+def main(steps: int = 3000) -> None:
     small, large = building(3, 2), building(9, 7)
-    best_small = max(steps_per_second(small, steps) for _ in range(3))
-    best_large = max(steps_per_second(large, steps) for _ in range(3))
+    at_small, at_large = measure(small, steps), measure(large, steps)
     print(
         json.dumps(
             {
-                "benchmark": "sim full step: kinematics, collision, 24 sonars x 5 rays, 8 IR",
+                "benchmark": "sim full step (kinematics, contact, 24 sonars x 5 rays, 8 IR, "
+                "8 bumpers) / one plain numpy cast of 120 rays against all segments",
                 "segments_small": len(small.segments),
-                "steps_per_s_small": round(best_small),
+                "step_us_small": round(at_small["step_us"], 1),
+                "baseline_us_small": round(at_small["baseline_us"], 1),
+                "ratio_small": round(at_small["ratio"], 3),
                 "segments_large": len(large.segments),
-                "steps_per_s_large": round(best_large),
-                "cost_ratio_large_over_small": round(best_small / best_large, 2),
+                "step_us_large": round(at_large["step_us"], 1),
+                "baseline_us_large": round(at_large["baseline_us"], 1),
+                "ratio_large": round(at_large["ratio"], 3),
             }
         )
     )
