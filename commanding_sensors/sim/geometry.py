@@ -150,26 +150,42 @@ def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> Float
 def segment_distance(p: FloatArray, q: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
     """Distance from the segment ``p -> q`` to each segment ``a[i] -> b[i]`` (0 where
     they cross)."""
+    return np.asarray(segments_distance(p[None], q[None], a, b)[0])
+
+
+def segments_distance(p: FloatArray, q: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """``(k, m)``: distance from each segment ``p[i] -> q[i]`` (``(k, 2)``) to each
+    segment ``a[j] -> b[j]`` (``(m, 2)``), 0 where they cross."""
+    p, q = p[:, None, :], q[:, None, :]
     d = q - p
     e = b - a
 
     def cross(u: FloatArray, v: FloatArray) -> FloatArray:
         return np.asarray(u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0])
 
+    def to_segment(point: FloatArray, start: FloatArray, edge: FloatArray) -> FloatArray:
+        """Distance from ``point`` to ``start -> start + edge`` (all broadcast)."""
+        ee = np.maximum(edge[..., 0] ** 2 + edge[..., 1] ** 2, 1e-300)
+        rel = point - start
+        t = np.clip((rel[..., 0] * edge[..., 0] + rel[..., 1] * edge[..., 1]) / ee, 0.0, 1.0)
+        return np.asarray(np.hypot(rel[..., 0] - t * edge[..., 0], rel[..., 1] - t * edge[..., 1]))
+
     # p, q on either side of each a -> b, and a, b on either side of p -> q
     side_p, side_q = cross(e, p - a), cross(e, q - a)
     side_a, side_b = cross(d, a - p), cross(d, b - p)
     crossing = (side_p * side_q <= 0) & (side_a * side_b <= 0)
-    dd = max(float(d @ d), 1e-300)
-    ends = []
-    for point in (a, b):  # the walls' ends to p -> q
-        t = np.clip((point - p) @ d / dd, 0.0, 1.0)
-        closest = p + t[:, None] * d
-        ends.append(np.hypot(*(point - closest).T))
     nearest = np.minimum.reduce(
-        [point_segment_distance(p, a, b), point_segment_distance(q, a, b), *ends]
+        [to_segment(p, a, e), to_segment(q, a, e), to_segment(a, p, d), to_segment(b, p, d)]
     )
     return np.asarray(np.where(crossing, 0.0, nearest))
+
+
+def outline_distance(corners: FloatArray, a: FloatArray, b: FloatArray) -> float:
+    """Distance from the closed outline through ``corners`` (``(k, 2)``) to the
+    nearest segment ``a[j] -> b[j]`` (0 if one crosses it; ``inf`` if there are none)."""
+    if len(a) == 0:
+        return math.inf
+    return float(segments_distance(corners, np.roll(corners, -1, axis=0), a, b).min())
 
 
 class Rays:

@@ -38,6 +38,13 @@ run the program with ``clock.run(main(), realtime=...)`` with the same value.
 taken: the body stops dead (speeds and commands zeroed, motion ``stopped``),
 the bumpers touching the wall are pressed, and a :class:`CollisionRecord` is kept
 (once per contact, not once per blocked step).
+
+A full contact check also measures the body's clearance (how far its outline is
+from the nearest wall, up to a metre); each step then subtracts how far any point
+of the body can have moved (the centre's travel plus the turn times the
+half-diagonal).  While what is left, the *slack*, exceeds the bumpers' margin, no
+edge can cross a wall and no bumper probe can reach one, so the contact and
+bumper casts are skipped: in a hallway most steps and bumper reads cast nothing.
 """
 
 from __future__ import annotations
@@ -82,6 +89,10 @@ _STILL = 1e-6  # m/s or rad/s: slower than this is standing still
 _JUMP_MIN = 8  # steps: a catch-up jumps (see _jump) only further than this
 _JUMP_RETRY = 64  # steps taken one by one before a catch-up tries to jump again
 _CLEARANCE = 0.01  # m: a jump keeps the body at least this far from every wall
+_SLACK_FLOOR = 1e-9  # m: slack at or under this (float noise) casts again
+
+
+_NO_WALLS = np.zeros(0, dtype=np.intp)
 
 
 class SimConfig(BaseModel):
@@ -96,6 +107,10 @@ class SimConfig(BaseModel):
     """s, the physics step"""
     telemetry_period: Annotated[float, Field(gt=0)] = 0.1
     """s between two pose records"""
+    skip_clear_casts: bool = True
+    """Skip the contact and bumper casts while the body is provably clear of every
+    wall (see *Contact* in the module's docstring); ``False`` casts on every step
+    and every bumper read, with the same results, more slowly."""
 
 
 class SimulatedRobot:
@@ -140,6 +155,8 @@ class SimulatedRobot:
         self._turn_left = 0.0  # rad still to turn
         self._resume = 0.0  # linear speed to resume after the turn
         self._blocked = False
+        self._slack = -math.inf  # m: see *Contact* in the module's docstring
+        self._skip_casts = self.config.skip_clear_casts
         self._contact_bumper: int | None = None
         self._epoch: float | None = None
         self._steps = 0
@@ -201,6 +218,7 @@ class SimulatedRobot:
         pose = Pose(float(x), float(y), float(heading))
         self.world.check_pose(pose, self.config.drive.length, self.config.drive.width)
         self._true = pose
+        self._slack = -math.inf
         self._halt()
         self._blocked = False
         self._history.append((self._time(), pose))
@@ -296,6 +314,8 @@ class SimulatedRobot:
         """The bumpers: those whose probes sense a wall, and while the body is
         blocked against a wall, always the one at the contact (a wall's end can
         touch a bumper between its probes)."""
+        if self._slack > _SLACK_FLOOR:
+            return self.sensors.none_pressed  # the body is clear: no probe can reach a wall
         pressed = self.sensors.bumpers(*self._true).tolist()
         if self._blocked and self._contact_bumper is not None:
             pressed[self._contact_bumper] = True
@@ -392,6 +412,7 @@ class SimulatedRobot:
             self._sample()
         self._steps = first + n
         self._true, self._odo = at(n)
+        self._slack = -math.inf
         if self._v or self._w:
             self._blocked = False
         self._history.append((self._time(), self._true))
@@ -460,7 +481,7 @@ class SimulatedRobot:
         if v or w:
             vt, wt = drive.true_velocities(v, w)
             new = arc(self._true, vt, wt, dt)
-            walls = self.sensors.contact(*new)
+            walls = self._walls_touched(new, (abs(vt) + abs(wt) * self.sensors.radius) * dt)
             if len(walls):
                 self._contact(walls)
             else:
@@ -481,7 +502,20 @@ class SimulatedRobot:
         if self._steps % self._sample_every == 0:
             self._sample()
 
+    def _walls_touched(self, new: Pose, moved: float) -> IntArray:
+        """The contact test at ``new``, which no point of the body is farther than
+        ``moved`` from where it was: skipped while the slack allows (see *Contact*
+        in the module's docstring), else cast, measuring the clearance anew."""
+        self._slack -= moved
+        if self._slack > _SLACK_FLOOR:
+            return _NO_WALLS
+        walls = self.sensors.contact(*new)
+        if self._skip_casts and not len(walls):
+            self._slack = self.sensors.clearance(*new) - self.config.bumpers.margin
+        return walls
+
     def _contact(self, walls: IntArray) -> None:
+        self._slack = -math.inf
         self._halt()
         if not self._blocked:
             labels = self.world.segments.labels

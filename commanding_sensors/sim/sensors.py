@@ -34,7 +34,9 @@ from .geometry import (
     cast,
     cast_banded,
     cast_distance,
+    outline_distance,
     rectangle,
+    rotate,
 )
 from .kinematics import DriveConfig
 
@@ -50,6 +52,8 @@ around the pose of sonar 0; sonar 23 fires up to this far away)."""
 _NEAR_BAND = 4.0
 """m: the sonar ring is cast first against segments this close, then only the rays
 that found nothing against the rest (see :func:`geometry.cast_banded`)."""
+_CLEAR_REACH = 1.0
+"""m: how far :meth:`Sensors.clearance` looks for walls (farther ones read as this)."""
 
 
 class SonarConfig(BaseModel):
@@ -155,11 +159,15 @@ class Sensors:
         self._ir_reach = float(np.hypot(drive.length, drive.width)) / 2 + infrared.max_range + 0.1
         # The body: four edges, and the bumper probes.
         corners = rectangle(drive.length, drive.width)
+        self._corners = corners
+        self.radius = float(np.hypot(drive.length, drive.width)) / 2
+        """m: the body's half-diagonal, the farthest any point of it is from the centre"""
         self._edges = _LocalRays.of(corners, np.roll(corners, -1, axis=0) - corners, 1.0)
         self._body_reach = float(np.hypot(drive.length, drive.width)) / 2 + 0.1
         origins, dirs = self._bumper_probes(drive.length, drive.width)
         self._probes = _LocalRays.of(origins, dirs, bumpers.margin)
         self._probes_per_bumper = len(origins) // BUMPER_COUNT
+        self.none_pressed = (False,) * BUMPER_COUNT
 
     @staticmethod
     def _bumper_probes(length: float, width: float) -> tuple[FloatArray, FloatArray]:
@@ -239,6 +247,16 @@ class Sensors:
             return np.zeros(0, dtype=np.intp)
         t, hit = cast(self._edges.at_pose(x, y, heading), cand)
         return np.asarray(hit[np.isfinite(t)])
+
+    def clearance(self, x: float, y: float, heading: float) -> float:
+        """How far the body's outline is from the nearest wall at this pose (0 when
+        one crosses it), or :data:`_CLEAR_REACH` if that is less.  While the body
+        has moved less than this minus the bumpers' margin, neither the contact
+        test nor a bumper can find a wall: the caller may skip both."""
+        index = self.grid.near(x, y, self.radius + _CLEAR_REACH).index
+        seg = self.grid.segments
+        corners = rotate(self._corners, x, y, heading)
+        return min(_CLEAR_REACH, outline_distance(corners, seg.a[index], seg.b[index]))
 
     def bumpers(self, x: float, y: float, heading: float) -> NDArray[np.bool_]:
         """Which of the eight bumpers touch a wall at this pose."""
