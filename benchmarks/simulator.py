@@ -98,8 +98,10 @@ def step_seconds(world: World, steps: int) -> float:
         robot.step()
         pose = robot._true
         poses[:] = pose
-        sensors.sonar_ranges(poses, rng)
-        sensors.infrared_ranges(*pose, rng)
+        # the ring and the infrared at its end in one cast, as read_sonars and
+        # read_infrared take them in a sensing cycle
+        _, infrared = sensors.ring_and_infrared(poses, pose, rng)
+        sensors.infrared_reading(infrared, rng)
         robot._pressed()
 
     elapsed = seconds_per_call(full_step, steps)

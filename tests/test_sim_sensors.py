@@ -147,3 +147,55 @@ def test_infrared_and_bumpers_near_a_wall() -> None:
     robot.place(front - 0.01, 0.0, 0.0)
     pressed = robot.sensors.bumpers(*robot.true_pose).tolist()
     assert pressed == [True, False, False, False, False, False, False, True]
+
+
+def test_each_sonar_is_placed_at_the_pose_it_fired_from() -> None:
+    """A moving ring: every sonar at its own pose, against the plain caster."""
+    world = World.from_toml(WORLDS / "two_doors.toml")
+    robot = SimulatedRobot(world, config=SimConfig(sonar=PLAIN))
+    bearings = sonar_angles()
+    rng = np.random.default_rng(11)
+    for x, y, heading in random_poses(world, robot, 20, seed=5):
+        poses = np.tile([x, y, heading], (24, 1)) + rng.uniform(-0.05, 0.05, (24, 3))
+        got = robot.sensors.sonar_ranges(poses, None)
+        for k, bearing in enumerate(bearings):
+            px, py, ph = poses[k]
+            ox = px + PLAIN.ring_radius * math.cos(ph + bearing)
+            oy = py + PLAIN.ring_radius * math.sin(ph + bearing)
+            want = reference_range(world, ox, oy, ph + bearing)
+            assert got[k] == pytest.approx(want, rel=1e-9, abs=1e-9), (x, y, heading, k)
+
+
+@pytest.mark.parametrize(
+    "world",
+    [World.from_toml(WORLDS / "hallway.toml"), building(9, 7)],
+    ids=["hallway", "building-500"],
+)
+def test_infrared_matches_plain_caster_and_fused_with_the_ring_reads_the_same(
+    world: World,
+) -> None:
+    robot = SimulatedRobot(world)
+    sensors, drive = robot.sensors, robot.config.drive
+    infrared = robot.config.infrared
+    rng = np.random.default_rng(2)
+    for x, y, heading in random_poses(world, robot, 40, seed=9):
+        distances = sensors.infrared_distances(x, y, heading)
+        for i, bearing in enumerate(np.radians(infrared.bearings_deg)):
+            c, s = math.cos(bearing), math.sin(bearing)
+            r = min(drive.length / 2 / max(abs(c), 1e-300), drive.width / 2 / max(abs(s), 1e-300))
+            ox = x + r * math.cos(heading + bearing)
+            oy = y + r * math.sin(heading + bearing)
+            want = reference_range(world, ox, oy, heading + bearing)
+            want = want if want <= infrared.max_range * 1.05 else math.inf
+            assert distances[i] == pytest.approx(want, rel=1e-9, abs=1e-9)
+        # the ring at poses near this one, with the infrared in the same cast
+        poses = np.tile([x, y, heading], (24, 1)) + rng.uniform(-0.2, 0.2, (24, 3))
+        seed = int(rng.integers(1 << 30))
+        fused_ring, fused = sensors.ring_and_infrared(poses, (x, y, heading), _rng(seed))
+        alone_ring = sensors.sonar_ranges(poses, _rng(seed))
+        assert fused_ring.tolist() == alone_ring.tolist()
+        assert fused.tolist() == distances.tolist()
+
+
+def _rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng(seed)

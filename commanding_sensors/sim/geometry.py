@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -299,6 +300,39 @@ def cast_banded(
         hit[open_rays] = hit2
         denom[open_rays] = denom2
     return t, hit, denom
+
+
+def pose_matrix(x: float, y: float, heading: float) -> FloatArray:
+    """The ``(6, 6)`` matrix that places robot-frame rays at pose ``(x, y, heading)``:
+    a ray row ``[ox, oy, dx, dy, cross(d, o), 1]`` (see :class:`Rays`) in the robot
+    frame, times this, is the same ray's row in the world (turned by the heading,
+    moved to ``(x, y)``; ``cross(d, o)`` follows, being linear in ``o`` for a given
+    ``d``).  The one pose transform of every cast."""
+    m = np.zeros((6, 6))
+    _fill_pose(m, x, y, math.cos(heading), math.sin(heading))
+    return m
+
+
+def pose_matrices(poses: FloatArray) -> FloatArray:
+    """:func:`pose_matrix` of each pose ``(K, 3)``, as ``(K, 6, 6)``."""
+    m = np.zeros((len(poses), 6, 6))
+    heading = poses[:, 2]
+    _fill_pose(m, poses[:, 0], poses[:, 1], np.cos(heading), np.sin(heading))
+    return m
+
+
+def _fill_pose(m: FloatArray, x: Any, y: Any, c: Any, s: Any) -> None:
+    """Write the pose matrices into ``m`` (``(..., 6, 6)``, zeros); ``x, y, c, s``
+    (the heading's cosine and sine) are numbers or arrays over ``m``'s first axis."""
+    # rows: ox, oy, dx, dy, cross(d, o), 1 in the robot frame; columns: in the world
+    m[..., 0, 0], m[..., 0, 1] = c, s  # o' = (x, y) + R o
+    m[..., 1, 0], m[..., 1, 1] = -s, c
+    m[..., 5, 0], m[..., 5, 1] = x, y
+    m[..., 2, 2], m[..., 2, 3] = c, s  # d' = R d
+    m[..., 3, 2], m[..., 3, 3] = -s, c
+    # cross(d', o') = cross(d, o) + cross(R d, (x, y))
+    m[..., 2, 4], m[..., 3, 4], m[..., 4, 4] = c * y - s * x, -s * y - c * x, 1.0
+    m[..., 5, 5] = 1.0
 
 
 def rotate(points: FloatArray, x: float, y: float, heading: float) -> FloatArray:

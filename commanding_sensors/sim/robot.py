@@ -165,6 +165,7 @@ class SimulatedRobot:
         self._tail = ring_steps + 4  # steps a catch-up takes one by one (see _history)
         self._history: deque[tuple[float, Pose]] = deque(maxlen=self._tail)
         self._ring = asyncio.Lock()
+        self._infrared_cast: tuple[Pose | None, FloatArray] = (None, np.zeros(0))
         self._loop: asyncio.AbstractEventLoop | None = None
 
     # -- the truth (for tests, figures, demos) -------------------------------------
@@ -290,7 +291,11 @@ class SimulatedRobot:
             await asyncio.sleep(SONAR_COUNT * interval)
             end = self._catch_up()
             poses = self._poses_at(times)
-            ranges = self.sensors.sonar_ranges(poses, self._rng)
+            # The infrared in the same cast, for a read_infrared at this pose (the
+            # sensing cycle's next reads); its noise is drawn when it is read.
+            pose = self._true
+            ranges, infrared = self.sensors.ring_and_infrared(poses, pose, self._rng)
+            self._infrared_cast = (pose, infrared)
             scan = SonarScan(
                 time=end, ranges=tuple(ranges.tolist()), times=tuple(times), pose=self._odo
             )
@@ -299,7 +304,11 @@ class SimulatedRobot:
 
     async def read_infrared(self) -> InfraredScan:
         now = self._catch_up()
-        ranges = self.sensors.infrared_ranges(*self._true, self._rng)
+        pose, distances = self._infrared_cast
+        if pose is not self._true:  # moved (or placed) since the ring's cast
+            distances = self.sensors.infrared_distances(*self._true)
+        self._infrared_cast = (None, distances)
+        ranges = self.sensors.infrared_reading(distances, self._rng)
         scan = InfraredScan(time=now, ranges=tuple(ranges.tolist()))
         self._record(scan)
         return scan

@@ -35,6 +35,8 @@ from .geometry import (
     cast_banded,
     cast_distance,
     outline_distance,
+    pose_matrices,
+    pose_matrix,
     rectangle,
     rotate,
 )
@@ -128,14 +130,14 @@ class Sensors:
         self.infrared = infrared
         self.bumper = bumpers
         # Sonar rays in the robot frame: origins on the ring, angles per cone.  Laid
-        # out ray-in-cone major, ``(rays per cone, 24)``: ray ``j`` of sonar ``k`` is
-        # ray ``j * 24 + k``, so that sonar ``k``'s pose broadcasts along axis 0.
+        # out sonar major: ray ``j`` of sonar ``k`` is ray ``k * rays per cone + j``,
+        # so that each sonar's rays are placed at the pose it fired from.
         bearings = np.array(sonar_angles(SONAR_COUNT))
         spread = _spread(sonar.half_width_deg, sonar.rays_per_cone)
         self._sonar_n = len(spread)
         self._sonar_rays = _LocalRays(
-            sonar.ring_radius * np.exp(1j * bearings),
-            np.exp(1j * (spread[:, None] + bearings[None, :])),
+            sonar.ring_radius * np.exp(1j * bearings)[:, None],
+            np.exp(1j * (bearings[:, None] + spread[None, :])),
             sonar.max_range * 1.05,
         )
         self._sonar_reach = sonar.max_range * 1.05 + sonar.ring_radius + _RING_TRAVEL
@@ -157,6 +159,7 @@ class Sensors:
             np.repeat(edge, self._ir_n), np.exp(1j * self._ir_angles), infrared.max_range * 1.05
         )
         self._ir_reach = float(np.hypot(drive.length, drive.width)) / 2 + infrared.max_range + 0.1
+        self._ring_and_ir_tmax = np.concatenate([self._sonar_rays.tmax, self._ir_rays.tmax])
         # The body: four edges, and the bumper probes.
         corners = rectangle(drive.length, drive.width)
         self._corners = corners
@@ -199,15 +202,42 @@ class Sensors:
     def sonar_ranges(self, poses: FloatArray, rng: np.random.Generator | None) -> FloatArray:
         """The ring's 24 readings; ``poses[k]`` is the true pose when sonar ``k``
         fired (``(24, 3)``), ``rng`` draws the noise (``None``: no noise)."""
-        rays = self._sonar_rays.at(poses[:, 0] + 1j * poses[:, 1], np.exp(1j * poses[:, 2]))
+        return self._ring(poses, rng, None)[0]
+
+    def ring_and_infrared(
+        self, poses: FloatArray, pose: tuple[float, float, float], rng: np.random.Generator | None
+    ) -> tuple[FloatArray, FloatArray]:
+        """:meth:`sonar_ranges`, and the infrared distances at ``pose`` before noise
+        (see :meth:`infrared_distances`), in one cast when ``pose`` is near enough to
+        the ring's first one for the ring's segments to cover the infrared."""
+        ranges, distances = self._ring(poses, rng, pose)
+        return ranges, distances if distances is not None else self.infrared_distances(*pose)
+
+    def _ring(
+        self,
+        poses: FloatArray,
+        rng: np.random.Generator | None,
+        pose: tuple[float, float, float] | None,
+    ) -> tuple[FloatArray, FloatArray | None]:
+        rays = self._sonar_rays.at_poses(poses)
         x0, y0 = float(poses[0, 0]), float(poses[0, 1])
+        fused = pose is not None and math.hypot(pose[0] - x0, pose[1] - y0) <= (
+            _NEAR_BAND - self._ir_reach
+        )
+        if fused:
+            assert pose is not None
+            infrared = self._ir_rays.at_pose(*pose)
+            rays = Rays(np.concatenate([rays.rows, infrared.rows]), self._ring_and_ir_tmax)
         near = self.grid.near(x0, y0, _NEAR_BAND)
         far = self.grid.near(x0, y0, self._sonar_reach)
         t, hit, denom = cast_banded(rays, near, far, self._sonar_settled)
+        count = len(self._sonar_rays.tmax)
+        distances = self._per_infrared(t[count:].copy()) if fused else None
+        t, hit, denom = t[:count], hit[:count], denom[:count]
         if self.sonar.specular and len(far):
             np.abs(denom, out=denom)
             t[denom < self._specular_below[hit]] = np.inf
-        ranges: FloatArray = t.reshape(self._sonar_n, SONAR_COUNT).min(axis=0)
+        ranges: FloatArray = t.reshape(SONAR_COUNT, self._sonar_n).min(axis=1)
         if rng is not None:
             draws = rng.standard_normal(SONAR_COUNT)
             if self.sonar.noise > 0:
@@ -216,16 +246,30 @@ class Sensors:
                 ranges *= draws
         np.maximum(ranges, self.sonar.min_range, out=ranges)
         ranges[ranges > self.sonar.max_range] = np.inf
-        return ranges
+        return ranges, distances
 
     # -- infrared ----------------------------------------------------------------
 
     def infrared_ranges(
         self, x: float, y: float, heading: float, rng: np.random.Generator | None
     ) -> FloatArray:
+        return self.infrared_reading(self.infrared_distances(x, y, heading), rng)
+
+    def infrared_distances(self, x: float, y: float, heading: float) -> FloatArray:
+        """How far each infrared sensor's nearest wall is, before noise (``inf``:
+        none within its reach)."""
         rays = self._ir_rays.at_pose(x, y, heading)
-        t = cast_distance(rays, self.grid.near(x, y, self._ir_reach))
-        ranges = t if self._ir_n == 1 else t.reshape(self._ir_count, self._ir_n).min(axis=1)
+        return self._per_infrared(cast_distance(rays, self.grid.near(x, y, self._ir_reach)))
+
+    def _per_infrared(self, t: FloatArray) -> FloatArray:
+        return t if self._ir_n == 1 else t.reshape(self._ir_count, self._ir_n).min(axis=1)
+
+    def infrared_reading(
+        self, distances: FloatArray, rng: np.random.Generator | None
+    ) -> FloatArray:
+        """The readings from :meth:`infrared_distances` (changed in place): noise
+        drawn from ``rng`` (``None``: no noise), then clamped to the sensors' range."""
+        ranges = distances
         if rng is not None:
             draws = rng.standard_normal(self._ir_count)
             if self.infrared.noise > 0:
@@ -266,33 +310,29 @@ class Sensors:
 
 
 class _LocalRays:
-    """Rays in the robot frame, as complex numbers: origins ``o`` and unit (or edge)
-    directions ``d``; ``o`` broadcasts against ``d`` (the sonar ring: one origin per
-    sonar, ``d`` shaped ``(rays per cone, 24)``).  Placing them at a pose
-    ``(p, r = e^(i heading))`` is ``p + r o`` and ``r d``: a few complex products."""
+    """Rays in the robot frame, as the rows of :class:`~.geometry.Rays`: origins
+    ``o`` and unit (or edge) directions ``d`` given as complex numbers (``o``
+    broadcasts against ``d``).  Placing them at a pose is one matrix product with
+    :func:`~.geometry.pose_matrix`."""
+
+    __slots__ = ("rows", "tmax")
 
     def __init__(self, o: NDArray[Any], d: NDArray[Any], tmax: float) -> None:
-        self.o = np.asarray(o, dtype=np.complex128)
-        self.d = np.asarray(d, dtype=np.complex128)
-        self.shape = d.shape
-        self.tmax = np.full(d.size, tmax)
+        o, d = np.broadcast_arrays(np.asarray(o, np.complex128), np.asarray(d, np.complex128))
+        o, d = o.ravel(), d.ravel()
+        origins, dirs = np.stack([o.real, o.imag], axis=1), np.stack([d.real, d.imag], axis=1)
+        rays = Rays.of(origins, dirs, np.full(d.size, tmax))
+        self.rows, self.tmax = rays.rows, rays.tmax
 
     @classmethod
     def of(cls, origins: FloatArray, dirs: FloatArray, tmax: float) -> _LocalRays:
         return cls(origins[:, 0] + 1j * origins[:, 1], dirs[:, 0] + 1j * dirs[:, 1], tmax)
 
-    def at(self, p: complex | NDArray[np.complex128], r: complex | NDArray[np.complex128]) -> Rays:
-        """The rays in the world, from the body centre(s) ``p`` turned by ``r``
-        (``r`` and ``p`` broadcast against the origins)."""
-        rows = np.empty((*self.shape, 6))
-        pairs = rows.view(np.complex128)  # [ox + i oy, dx + i dy, c + i]
-        o = self.o * r
-        o += p
-        pairs[..., 0] = o
-        d = np.multiply(self.d, r, out=pairs[..., 1])
-        rows[..., 4] = (d.conjugate() * o).imag  # cross(d, o)
-        rows[..., 5] = 1.0
-        return Rays(rows.reshape(-1, 6), self.tmax)
-
     def at_pose(self, x: float, y: float, heading: float) -> Rays:
-        return self.at(complex(x, y), complex(math.cos(heading), math.sin(heading)))
+        return Rays(self.rows @ pose_matrix(x, y, heading), self.tmax)
+
+    def at_poses(self, poses: FloatArray) -> Rays:
+        """The rays split into ``len(poses)`` equal consecutive groups, group ``k``
+        placed at ``poses[k]``."""
+        groups = self.rows.reshape(len(poses), -1, 6)
+        return Rays(np.matmul(groups, pose_matrices(poses)).reshape(-1, 6), self.tmax)
