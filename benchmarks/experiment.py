@@ -1,8 +1,10 @@
 """Experiment 1 of the paper in virtual time: wall-clock milliseconds per
 robot-second, the whole library included (server, sensing, clients, simulator).
 
-No figure and no trace file.  The run ends when the robot is through the hallway
-(or at the experiment's duration).  Single thread.  Prints one JSON line.
+No figure and no trace file.  Each run ends when the robot is through the hallway
+(or at the experiment's duration).  Three seeds make a pass; the best of three
+passes is reported (the machine's load only ever adds).  Single thread.  Prints
+one JSON line.
 
     python -m benchmarks.experiment
 """
@@ -15,7 +17,8 @@ from commanding_sensors.runner import run_sync
 from examples.experiment1 import EXPERIMENT
 
 
-def main(seeds: tuple[int, ...] = (1, 2, 3)) -> None:
+def one_pass(seeds: tuple[int, ...]) -> tuple[float, float, int]:
+    """Wall seconds, robot seconds and failed runs of one run per seed."""
     wall = robot_seconds = 0.0
     failures = 0
     for seed in seeds:
@@ -23,6 +26,11 @@ def main(seeds: tuple[int, ...] = (1, 2, 3)) -> None:
         wall += result.wall_seconds
         robot_seconds += result.sim_seconds
         failures += not result.success
+    return wall, robot_seconds, failures
+
+
+def main(seeds: tuple[int, ...] = (1, 2, 3), passes: int = 3) -> None:
+    wall, robot_seconds, failures = min(one_pass(seeds) for _ in range(passes))
     print(
         json.dumps(
             {

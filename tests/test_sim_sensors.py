@@ -12,6 +12,7 @@ import pytest
 
 from commanding_sensors import sonar_angles
 from commanding_sensors.sim import SimConfig, SimulatedRobot, SonarConfig, World, WorldError
+from commanding_sensors.sim.geometry import Rays, pose_matrices, pose_matrix
 
 WORLDS = Path(__file__).resolve().parent.parent / "examples" / "worlds"
 
@@ -199,3 +200,17 @@ def test_infrared_matches_plain_caster_and_fused_with_the_ring_reads_the_same(
 
 def _rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
+
+
+def test_the_pose_matrix_places_rays_as_plain_trigonometry_does() -> None:
+    rng = np.random.default_rng(4)
+    origins, dirs = rng.uniform(-1, 1, (7, 2)), rng.uniform(-1, 1, (7, 2))
+    local = Rays.of(origins, dirs, np.ones(7)).rows
+    poses = np.column_stack([rng.uniform(-50, 50, (30, 2)), rng.uniform(-7, 7, 30)])
+    for (x, y, heading), batched in zip(poses, pose_matrices(poses), strict=True):
+        c, s = math.cos(heading), math.sin(heading)
+        world_o = np.array([[x + c * ox - s * oy, y + s * ox + c * oy] for ox, oy in origins])
+        world_d = np.array([[c * dx - s * dy, s * dx + c * dy] for dx, dy in dirs])
+        want = Rays.of(world_o, world_d, np.ones(7)).rows
+        assert np.allclose(local @ pose_matrix(x, y, heading), want, rtol=0, atol=1e-12)
+        assert np.allclose(local @ batched, want, rtol=0, atol=1e-12)

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -308,31 +307,41 @@ def pose_matrix(x: float, y: float, heading: float) -> FloatArray:
     frame, times this, is the same ray's row in the world (turned by the heading,
     moved to ``(x, y)``; ``cross(d, o)`` follows, being linear in ``o`` for a given
     ``d``).  The one pose transform of every cast."""
-    m = np.zeros((6, 6))
-    _fill_pose(m, x, y, math.cos(heading), math.sin(heading))
-    return m
+    e = complex(math.cos(heading), -math.sin(heading))
+    z = complex(x, y) * e
+    features = np.array([e.real, e.imag, x, y, z.real, z.imag])
+    return (features @ _POSE_SELECT + _POSE_ONES).reshape(6, 6)
 
 
 def pose_matrices(poses: FloatArray) -> FloatArray:
     """:func:`pose_matrix` of each pose ``(K, 3)``, as ``(K, 6, 6)``."""
-    m = np.zeros((len(poses), 6, 6))
-    heading = poses[:, 2]
-    _fill_pose(m, poses[:, 0], poses[:, 1], np.cos(heading), np.sin(heading))
-    return m
+    features = np.empty((len(poses), 3), dtype=np.complex128)
+    e, p, z = features[:, 0], features[:, 1], features[:, 2]
+    np.exp(-1j * poses[:, 2], out=e)
+    p.real, p.imag = poses[:, 0], poses[:, 1]
+    np.multiply(p, e, out=z)
+    return (features.view(np.float64) @ _POSE_SELECT + _POSE_ONES).reshape(-1, 6, 6)
 
 
-def _fill_pose(m: FloatArray, x: Any, y: Any, c: Any, s: Any) -> None:
-    """Write the pose matrices into ``m`` (``(..., 6, 6)``, zeros); ``x, y, c, s``
-    (the heading's cosine and sine) are numbers or arrays over ``m``'s first axis."""
+def _pose_layout() -> tuple[FloatArray, FloatArray]:
+    """The pose matrix as a linear map of the pose's features ``[cos, -sin, x, y,
+    Re z, Im z]`` with ``z = (x + i y) e^(-i heading)``, plus constant ones."""
+    select, ones = np.zeros((6, 6, 6)), np.zeros((6, 6))
+    cos, minus_sin, x, y, re_z, im_z = range(6)
     # rows: ox, oy, dx, dy, cross(d, o), 1 in the robot frame; columns: in the world
-    m[..., 0, 0], m[..., 0, 1] = c, s  # o' = (x, y) + R o
-    m[..., 1, 0], m[..., 1, 1] = -s, c
-    m[..., 5, 0], m[..., 5, 1] = x, y
-    m[..., 2, 2], m[..., 2, 3] = c, s  # d' = R d
-    m[..., 3, 2], m[..., 3, 3] = -s, c
-    # cross(d', o') = cross(d, o) + cross(R d, (x, y))
-    m[..., 2, 4], m[..., 3, 4], m[..., 4, 4] = c * y - s * x, -s * y - c * x, 1.0
-    m[..., 5, 5] = 1.0
+    for row, col, feature, sign in [
+        (0, 0, cos, 1), (0, 1, minus_sin, -1), (1, 0, minus_sin, 1), (1, 1, cos, 1),
+        (5, 0, x, 1), (5, 1, y, 1),  # o' = (x, y) + R o
+        (2, 2, cos, 1), (2, 3, minus_sin, -1), (3, 2, minus_sin, 1), (3, 3, cos, 1),  # d' = R d
+        # cross(d', o') = cross(d, o) + cross(R d, (x, y))
+        (2, 4, im_z, 1), (3, 4, re_z, -1),
+    ]:  # fmt: skip
+        select[feature, row, col] = sign
+    ones[4, 4] = ones[5, 5] = 1.0
+    return select.reshape(6, 36), ones.reshape(36)
+
+
+_POSE_SELECT, _POSE_ONES = _pose_layout()
 
 
 def rotate(points: FloatArray, x: float, y: float, heading: float) -> FloatArray:
