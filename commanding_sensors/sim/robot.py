@@ -161,6 +161,13 @@ class SimulatedRobot:
         self._epoch: float | None = None
         self._steps = 0
         self._sample_every = max(1, round(self.config.telemetry_period / self.config.dt))
+        # per step: the speed changes allowed, and (for the last speeds stepped at)
+        # the true speeds and how far a point of the body can move
+        self._dv = drive.max_linear_accel * self.config.dt
+        self._dw = drive.max_angular_accel * self.config.dt
+        self._speeds = (0.0, 0.0)
+        self._true_speeds = drive.true_velocities(0.0, 0.0)
+        self._reach = 0.0
         ring_steps = math.ceil(SONAR_COUNT * self.config.sonar.fire_interval / self.config.dt)
         self._tail = ring_steps + 4  # steps a catch-up takes one by one (see _history)
         self._history: deque[tuple[float, Pose]] = deque(maxlen=self._tail)
@@ -482,15 +489,20 @@ class SimulatedRobot:
             v_goal = 0.0
         else:
             v_goal, w_goal = self._v_cmd, self._w_cmd
-        v = approach(self._v, v_goal, drive.max_linear_accel * dt)
-        w = approach(self._w, w_goal, drive.max_angular_accel * dt)
+        # (speeds already reached, the usual case, are kept without the arithmetic)
+        v = v_goal if self._v == v_goal else approach(self._v, v_goal, self._dv)
+        w = w_goal if self._w == w_goal else approach(self._w, w_goal, self._dw)
         if self._turn_dir and abs(w) * dt > self._turn_left:
             w = math.copysign(self._turn_left / dt, w)
         self._steps += 1
         if v or w:
-            vt, wt = drive.true_velocities(v, w)
+            if (v, w) != self._speeds:
+                self._speeds = v, w
+                self._true_speeds = vt, wt = drive.true_velocities(v, w)
+                self._reach = (abs(vt) + abs(wt) * self.sensors.radius) * dt
+            vt, wt = self._true_speeds
             new = arc(self._true, vt, wt, dt)
-            walls = self._walls_touched(new, (abs(vt) + abs(wt) * self.sensors.radius) * dt)
+            walls = self._walls_touched(new, self._reach)
             if len(walls):
                 self._contact(walls)
             else:
