@@ -150,26 +150,42 @@ def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> Float
 def segment_distance(p: FloatArray, q: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
     """Distance from the segment ``p -> q`` to each segment ``a[i] -> b[i]`` (0 where
     they cross)."""
+    return np.asarray(segments_distance(p[None], q[None], a, b)[0])
+
+
+def segments_distance(p: FloatArray, q: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """``(k, m)``: distance from each segment ``p[i] -> q[i]`` (``(k, 2)``) to each
+    segment ``a[j] -> b[j]`` (``(m, 2)``), 0 where they cross."""
+    p, q = p[:, None, :], q[:, None, :]
     d = q - p
     e = b - a
 
     def cross(u: FloatArray, v: FloatArray) -> FloatArray:
         return np.asarray(u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0])
 
+    def to_segment(point: FloatArray, start: FloatArray, edge: FloatArray) -> FloatArray:
+        """Distance from ``point`` to ``start -> start + edge`` (all broadcast)."""
+        ee = np.maximum(edge[..., 0] ** 2 + edge[..., 1] ** 2, 1e-300)
+        rel = point - start
+        t = np.clip((rel[..., 0] * edge[..., 0] + rel[..., 1] * edge[..., 1]) / ee, 0.0, 1.0)
+        return np.asarray(np.hypot(rel[..., 0] - t * edge[..., 0], rel[..., 1] - t * edge[..., 1]))
+
     # p, q on either side of each a -> b, and a, b on either side of p -> q
     side_p, side_q = cross(e, p - a), cross(e, q - a)
     side_a, side_b = cross(d, a - p), cross(d, b - p)
     crossing = (side_p * side_q <= 0) & (side_a * side_b <= 0)
-    dd = max(float(d @ d), 1e-300)
-    ends = []
-    for point in (a, b):  # the walls' ends to p -> q
-        t = np.clip((point - p) @ d / dd, 0.0, 1.0)
-        closest = p + t[:, None] * d
-        ends.append(np.hypot(*(point - closest).T))
     nearest = np.minimum.reduce(
-        [point_segment_distance(p, a, b), point_segment_distance(q, a, b), *ends]
+        [to_segment(p, a, e), to_segment(q, a, e), to_segment(a, p, d), to_segment(b, p, d)]
     )
     return np.asarray(np.where(crossing, 0.0, nearest))
+
+
+def outline_distance(corners: FloatArray, a: FloatArray, b: FloatArray) -> float:
+    """Distance from the closed outline through ``corners`` (``(k, 2)``) to the
+    nearest segment ``a[j] -> b[j]`` (0 if one crosses it; ``inf`` if there are none)."""
+    if len(a) == 0:
+        return math.inf
+    return float(segments_distance(corners, np.roll(corners, -1, axis=0), a, b).min())
 
 
 class Rays:
@@ -283,6 +299,49 @@ def cast_banded(
         hit[open_rays] = hit2
         denom[open_rays] = denom2
     return t, hit, denom
+
+
+def pose_matrix(x: float, y: float, heading: float) -> FloatArray:
+    """The ``(6, 6)`` matrix that places robot-frame rays at pose ``(x, y, heading)``:
+    a ray row ``[ox, oy, dx, dy, cross(d, o), 1]`` (see :class:`Rays`) in the robot
+    frame, times this, is the same ray's row in the world (turned by the heading,
+    moved to ``(x, y)``; ``cross(d, o)`` follows, being linear in ``o`` for a given
+    ``d``).  The one pose transform of every cast."""
+    e = complex(math.cos(heading), -math.sin(heading))
+    z = complex(x, y) * e
+    features = np.array([e.real, e.imag, x, y, z.real, z.imag])
+    return (features @ _POSE_SELECT + _POSE_ONES).reshape(6, 6)
+
+
+def pose_matrices(poses: FloatArray) -> FloatArray:
+    """:func:`pose_matrix` of each pose ``(K, 3)``, as ``(K, 6, 6)``."""
+    features = np.empty((len(poses), 3), dtype=np.complex128)
+    e, p, z = features[:, 0], features[:, 1], features[:, 2]
+    np.exp(-1j * poses[:, 2], out=e)
+    p.real, p.imag = poses[:, 0], poses[:, 1]
+    np.multiply(p, e, out=z)
+    return (features.view(np.float64) @ _POSE_SELECT + _POSE_ONES).reshape(-1, 6, 6)
+
+
+def _pose_layout() -> tuple[FloatArray, FloatArray]:
+    """The pose matrix as a linear map of the pose's features ``[cos, -sin, x, y,
+    Re z, Im z]`` with ``z = (x + i y) e^(-i heading)``, plus constant ones."""
+    select, ones = np.zeros((6, 6, 6)), np.zeros((6, 6))
+    cos, minus_sin, x, y, re_z, im_z = range(6)
+    # rows: ox, oy, dx, dy, cross(d, o), 1 in the robot frame; columns: in the world
+    for row, col, feature, sign in [
+        (0, 0, cos, 1), (0, 1, minus_sin, -1), (1, 0, minus_sin, 1), (1, 1, cos, 1),
+        (5, 0, x, 1), (5, 1, y, 1),  # o' = (x, y) + R o
+        (2, 2, cos, 1), (2, 3, minus_sin, -1), (3, 2, minus_sin, 1), (3, 3, cos, 1),  # d' = R d
+        # cross(d', o') = cross(d, o) + cross(R d, (x, y))
+        (2, 4, im_z, 1), (3, 4, re_z, -1),
+    ]:  # fmt: skip
+        select[feature, row, col] = sign
+    ones[4, 4] = ones[5, 5] = 1.0
+    return select.reshape(6, 36), ones.reshape(36)
+
+
+_POSE_SELECT, _POSE_ONES = _pose_layout()
 
 
 def rotate(points: FloatArray, x: float, y: float, heading: float) -> FloatArray:
