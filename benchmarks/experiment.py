@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 
-from commanding_sensors.runner import run_sync
+from commanding_sensors.tooling.runner import run_sync
 from examples.experiment1 import EXPERIMENT
 
 

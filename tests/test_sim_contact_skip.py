@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from commanding_sensors import Command, clock
+from commanding_sensors.body import to_world
 from commanding_sensors.sim import SimConfig, SimulatedRobot, World, WorldError
-from commanding_sensors.sim.geometry import outline_distance, rectangle, rotate
+from commanding_sensors.sim.geometry import outline_distance, rectangle
 
 WORLDS = Path(__file__).resolve().parent.parent / "examples" / "worlds"
 HALLWAY = World.from_toml(WORLDS / "hallway.toml")
@@ -86,7 +87,8 @@ def test_the_outline_distance_matches_a_dense_sampling_at_random_poses() -> None
     s = np.linspace(0.0, 1.0, 401)
     body = rectangle(0.7, 0.6)
     for _ in range(100):
-        corners = rotate(body, *rng.uniform(-1, 1, 2), rng.uniform(-4, 4))
+        x, y = rng.uniform(-1, 1, 2).tolist()
+        corners = to_world((x, y, float(rng.uniform(-4, 4))), body)
         a, b = rng.uniform(-2, 2, (5, 2)), rng.uniform(-2, 2, (5, 2))
         got = outline_distance(corners, a, b)
         ends = np.roll(corners, -1, axis=0)

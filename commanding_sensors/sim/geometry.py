@@ -138,12 +138,17 @@ class SegmentGrid:
         return found
 
 
-def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
-    """Distance from point ``p`` to each segment ``a[i] -> b[i]``."""
+def closest_points(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """The point of each segment ``a[i] -> b[i]`` nearest to point ``p``."""
     e = b - a
     ee = np.einsum("ij,ij->i", e, e)
     t = np.clip(np.einsum("ij,ij->i", p - a, e) / np.maximum(ee, 1e-300), 0.0, 1.0)
-    closest = a + t[:, None] * e
+    return np.asarray(a + t[:, None] * e)
+
+
+def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """Distance from point ``p`` to each segment ``a[i] -> b[i]``."""
+    closest = closest_points(p, a, b)
     return np.asarray(np.hypot(closest[:, 0] - p[0], closest[:, 1] - p[1]))
 
 
@@ -342,15 +347,6 @@ def _pose_layout() -> tuple[FloatArray, FloatArray]:
 
 
 _POSE_SELECT, _POSE_ONES = _pose_layout()
-
-
-def rotate(points: FloatArray, x: float, y: float, heading: float) -> FloatArray:
-    """Robot-frame points ``(N, 2)`` to world frame at pose ``(x, y, heading)``."""
-    c, s = math.cos(heading), math.sin(heading)
-    out = np.empty_like(points)
-    out[:, 0] = x + c * points[:, 0] - s * points[:, 1]
-    out[:, 1] = y + s * points[:, 0] + c * points[:, 1]
-    return out
 
 
 def rectangle(length: float, width: float) -> FloatArray:

@@ -72,7 +72,13 @@ from ..robot import (
     RobotState,
     SonarScan,
 )
-from .geometry import FloatArray, IntArray, point_segment_distance, segment_distance
+from .geometry import (
+    FloatArray,
+    IntArray,
+    closest_points,
+    point_segment_distance,
+    segment_distance,
+)
 from .kinematics import DriveConfig, approach, arc, wrap
 from .sensors import BumperConfig, InfraredConfig, Sensors, SonarConfig
 from .telemetry import (
@@ -560,10 +566,8 @@ class SimulatedRobot:
         front, then counter-clockwise, as the probes number them)."""
         seg = self.world.segments
         x, y, heading = self._true
-        a, e = seg.a[walls], seg.e[walls]
         centre = np.array([x, y])
-        t = np.clip(((centre - a) * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-300), 0, 1)
-        points = a + t[:, None] * e
+        points = closest_points(centre, seg.a[walls], seg.b[walls])
         dx, dy = points[np.argmin(np.hypot(*(points - centre).T))] - centre
         c, s = math.cos(heading), math.sin(heading)
         u, v = c * dx + s * dy, -s * dx + c * dy  # robot frame: u ahead, v to the left

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..body import BUMPER_COUNT, RING_RADIUS
+from ..body import BUMPER_COUNT, RING_RADIUS, to_world
 from ..robot import INFRARED_COUNT, SONAR_COUNT, sonar_angles
 from .geometry import (
     Candidates,
@@ -39,7 +39,6 @@ from .geometry import (
     pose_matrices,
     pose_matrix,
     rectangle,
-    rotate,
 )
 from .kinematics import DriveConfig
 
@@ -299,7 +298,7 @@ class Sensors:
         test nor a bumper can find a wall: the caller may skip both."""
         index = self.grid.near(x, y, self.radius + _CLEAR_REACH).index
         seg = self.grid.segments
-        corners = rotate(self._corners, x, y, heading)
+        corners = to_world((x, y, heading), self._corners)
         return min(_CLEAR_REACH, outline_distance(corners, seg.a[index], seg.b[index]))
 
     def bumpers(self, x: float, y: float, heading: float) -> NDArray[np.bool_]:

@@ -41,6 +41,7 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, Strict, StrictBool, StrictStr, ValidationError
 
+from ..body import to_world
 from ..errors import CommandingSensorsError, explain
 from ..robot import Pose
 from .geometry import (
@@ -51,7 +52,6 @@ from .geometry import (
     point_segment_distance,
     polygon_overlaps,
     rectangle,
-    rotate,
 )
 
 Number = Annotated[float, Strict()]
@@ -198,7 +198,7 @@ class World:
 
     @staticmethod
     def _box_corners(box: BoxEntry) -> FloatArray:
-        return rotate(rectangle(*box.size), *box.center, math.radians(box.angle_deg))
+        return to_world((*box.center, math.radians(box.angle_deg)), rectangle(*box.size))
 
     def _pieces(self, spec: WorldFile) -> list[tuple[Point, Point, str]]:
         pieces: list[tuple[Point, Point, str]] = []
@@ -264,7 +264,7 @@ class World:
     # -- queries --------------------------------------------------------------
 
     def footprint(self, pose: Pose, length: float, width: float) -> FloatArray:
-        return rotate(rectangle(length, width), *pose)
+        return to_world(pose, rectangle(length, width))
 
     def check_pose(self, pose: Pose, length: float, width: float, what: str = "pose") -> None:
         """Raise :class:`WorldError` if a ``length x width`` body at ``pose`` overlaps a
