@@ -46,7 +46,7 @@ import contextlib
 import functools
 import logging
 import math
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable, Generator
 from typing import Any, Literal, TypeVar, cast
 
 from pydantic import BaseModel, ConfigDict
@@ -179,19 +179,48 @@ def _submission(pending: Pending) -> Submission:
 
 
 class _Bound:
-    """The deadline of one call into the robot (see :meth:`Server._bounded`)."""
+    """A call into the robot that arms its deadline only once it waits.
 
-    __slots__ = ("fired", "limit", "task", "timer")
+    Awaiting it enters the call at once, in the awaiting task's step (nothing, not
+    even a loop callback, comes before the robot's code runs); if the call
+    finishes without waiting, no timer is ever made.  If it waits, the deadline is
+    armed then, and the rest of the call is delegated as ``yield from`` would (the
+    expansion of PEP 380: values sent and exceptions thrown in by the task go to
+    the call).  When the deadline passes, the task is cancelled and ``fired`` says
+    it was this bound's doing (see :meth:`Server._bounded`)."""
 
-    def __init__(self, task: asyncio.Task[Any], limit: float) -> None:
+    __slots__ = ("call", "fired", "limit", "task", "timer")
+
+    def __init__(self, call: Awaitable[Any], task: asyncio.Task[Any], limit: float) -> None:
+        self.call = call
         self.task = task
         self.limit = limit
         self.timer: asyncio.TimerHandle | None = None
         self.fired = False
 
-    def arm(self) -> None:
-        """The call is waiting: start its clock."""
+    def __await__(self) -> Generator[Any, Any, Any]:
+        steps = self.call.__await__()
+        try:
+            waiting_on = steps.send(None)  # the robot's code runs now
+        except StopIteration as done:
+            return done.value
         self.timer = asyncio.get_running_loop().call_later(self.limit, self._fire)
+        while True:
+            try:
+                sent = yield waiting_on
+            except GeneratorExit:
+                steps.close()
+                raise
+            except BaseException as thrown:  # a cancellation, the task's only throw
+                try:
+                    waiting_on = steps.throw(thrown)
+                except StopIteration as done:
+                    return done.value
+            else:
+                try:
+                    waiting_on = steps.send(sent)
+                except StopIteration as done:
+                    return done.value
 
     def disarm(self) -> None:
         if self.timer is not None:
@@ -346,14 +375,13 @@ class Server:
         A call that does not answer in time, or that raises ``CancelledError`` of
         its own (nobody cancelled us), raises :class:`RobotError` saying so; a real
         cancellation goes on as itself.  The call is entered first and its timer
-        armed only once it waits (on the next turn of the loop), so that an
-        emergency stop reaches the robot with as little as possible before it."""
+        armed only once it waits (:class:`_Bound`), so that an emergency stop
+        reaches the robot with as little as possible before it."""
         task = asyncio.current_task()
         assert task is not None
-        bound = _Bound(task, limit)
-        arming = self._loop.call_soon(bound.arm)
+        bound = _Bound(call, task, limit)
         try:
-            result = await call
+            result: T = await bound
         except asyncio.CancelledError:
             if bound.fired:
                 if task.uncancel() == 0:
@@ -367,7 +395,6 @@ class Server:
                 task.uncancel()  # the call swallowed our cancellation: forget it
             return result
         finally:
-            arming.cancel()
             bound.disarm()
 
     def _task_group(self) -> asyncio.TaskGroup:
