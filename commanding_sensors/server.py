@@ -143,6 +143,9 @@ ClientBehaviour = Callable[[Client], Awaitable[None]]
 
 _set_attribute = object.__setattr__
 Trusted = TypeVar("Trusted", Verdict, Submission)
+_FIELDS: dict[type[BaseModel], frozenset[str]] = {
+    model: frozenset(model.model_fields) for model in (Verdict, Submission)
+}
 
 
 def trusted(model: type[Trusted], values: dict[str, Any]) -> Trusted:
@@ -153,8 +156,8 @@ def trusted(model: type[Trusted], values: dict[str, Any]) -> Trusted:
     without its generality (every field is given), at a third of a validated
     verdict's cost on the server's hot path.  ``tests/test_server_safety.py``
     checks that it equals the validated record and dumps the same JSON."""
-    fields = model.model_fields
-    if values.keys() != fields.keys():
+    fields = _FIELDS[model]
+    if values.keys() != fields:
         raise AssertionError(f"a {model.__name__} needs exactly {sorted(fields)}")
     record = model.__new__(model)
     _set_attribute(record, "__dict__", values)
@@ -231,6 +234,10 @@ class _Bound:
         self.task.cancel()
 
 
+def _before_start() -> float:
+    return 0.0
+
+
 async def _uncancellable(task: asyncio.Future[Any]) -> bool:
     """Wait for ``task`` to finish even if we are cancelled meanwhile (it must be
     bounded in time itself); True if we were."""
@@ -280,6 +287,8 @@ class Server:
         self._watchdog: asyncio.Task[None] | None = None
         self._client_tasks: dict[asyncio.Task[None], None] = {}
         self._loop: asyncio.AbstractEventLoop  # set on entry
+        # The loop's clock once entered; before, 0 (a client connecting early).
+        self._time: Callable[[], float] = _before_start
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -287,6 +296,7 @@ class Server:
         if self._core.accepting or self._core.stopping:
             raise RuntimeError("a Server can be entered once")
         self._loop = asyncio.get_running_loop()
+        self._time = self._loop.time
         # The first state is read before anything starts, so that a cancelled (or
         # timed-out) entry leaves nothing running behind it.
         with contextlib.suppress(Exception):
@@ -480,11 +490,6 @@ class Server:
         logger.info("%s: client %d", entry.name, entry.id)
         self._flush()
         return client
-
-    def _time(self) -> float:
-        """The loop's time, or 0 before the server has a loop (connecting early)."""
-        loop: asyncio.AbstractEventLoop | None = getattr(self, "_loop", None)
-        return loop.time() if loop is not None else 0.0
 
     def run_client(self, name: str, behaviour: ClientBehaviour, priority: int = 5) -> Client:
         """Connect a client and run ``behaviour(client)`` as a task the server owns.
