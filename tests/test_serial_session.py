@@ -32,10 +32,10 @@ from hypothesis import strategies as st
 from commanding_sensors.serial.framing import SEQ_MODULO
 from commanding_sensors.serial.session import (
     WINDOW,
-    Decision,
+    Arrival,
     Deduplicator,
     Numbering,
-    Verdict,
+    Receipt,
     ahead,
 )
 
@@ -138,14 +138,14 @@ class Robot:
             line.send(now, (seq, NOT_CONNECTED, 0))
             return
         command = rid % 2 == 1  # odd ids are commands
-        decision = self.memory.receive(seq, command)
-        if decision.verdict is Verdict.TOO_OLD:
+        receipt = self.memory.receive(seq, command)
+        if receipt.arrival is Arrival.TOO_OLD:
             self.out.too_old += 1
             line.send(now, (seq, TOO_OLD, 0))
-        elif decision.verdict is Verdict.REPEAT:
+        elif receipt.arrival is Arrival.REPEAT:
             self.out.repeats += 1
-            line.send(now, decision.reply)
-        elif decision.verdict is Verdict.IN_PROGRESS:
+            line.send(now, receipt.reply)
+        elif receipt.arrival is Arrival.IN_PROGRESS:
             self.out.repeats += 1
         elif not command:
             line.send(now, (seq, rid, 0))
@@ -154,9 +154,9 @@ class Robot:
             reply = (seq, rid, 0)
             if line.rng.random() < s.slow:
                 generation = getattr(self.memory, "generation", 0)
-                self.busy.append((now + s.slow_ticks, generation, decision.ticket, reply))
+                self.busy.append((now + s.slow_ticks, generation, receipt.ticket, reply))
             else:
-                self.memory.answered(decision.ticket, reply)
+                self.memory.answered(receipt.ticket, reply)
                 line.send(now, reply)
 
     def tick(self, now: int, line: Line) -> None:
@@ -355,16 +355,16 @@ class Protocol1:
         self.memory.clear()
         return True
 
-    def receive(self, seq: int, command: bool) -> Decision:
+    def receive(self, seq: int, command: bool) -> Receipt:
         if not command:
-            return Decision(Verdict.NEW)
+            return Receipt(Arrival.NEW)
         if seq in self.memory:
             reply = self.memory[seq]
-            return Decision(Verdict.IN_PROGRESS if reply is None else Verdict.REPEAT, reply)
+            return Receipt(Arrival.IN_PROGRESS if reply is None else Arrival.REPEAT, reply)
         self.memory[seq] = None
         while len(self.memory) > 64:
             del self.memory[next(iter(self.memory))]
-        return Decision(Verdict.NEW, ticket=(0, seq))
+        return Receipt(Arrival.NEW, ticket=(0, seq))
 
     def answered(self, ticket: tuple[int, int], reply: bytes) -> None:
         if ticket[1] in self.memory:
@@ -383,9 +383,9 @@ def test_protocol_1_took_a_wrapped_command_for_a_retry() -> None:
     """Issue 9's second attack on the memory itself: a command, 65,535 reads, and a
     command with the first one's number.  Protocol 1 answered it from memory (an
     ACK for a command never carried out); protocol 2 carries it out."""
-    memories: list[tuple[Protocol1 | Deduplicator, Verdict]] = [
-        (Protocol1(), Verdict.REPEAT),
-        (Deduplicator(), Verdict.NEW),
+    memories: list[tuple[Protocol1 | Deduplicator, Arrival]] = [
+        (Protocol1(), Arrival.REPEAT),
+        (Deduplicator(), Arrival.NEW),
     ]
     for memory, then in memories:
         memory.hello(1, 4)
@@ -394,7 +394,7 @@ def test_protocol_1_took_a_wrapped_command_for_a_retry() -> None:
         memory.answered(first.ticket, b"ack")
         for seq in range(6, 5 + SEQ_MODULO):
             memory.receive(seq % SEQ_MODULO, command=False)
-        assert memory.receive(5, command=True).verdict is then
+        assert memory.receive(5, command=True).arrival is then
 
 
 @settings(max_examples=15, derandomize=True, deadline=None)
@@ -426,12 +426,12 @@ def test_sequence_arithmetic() -> None:
     memory = Deduplicator()
     memory.hello(1, 65530)
     first = memory.receive(65535, command=True)
-    assert first.verdict is Verdict.NEW and first.ticket is not None
+    assert first.arrival is Arrival.NEW and first.ticket is not None
     memory.answered(first.ticket, b"ack")
-    assert memory.receive(65535, command=True).verdict is Verdict.REPEAT
+    assert memory.receive(65535, command=True).arrival is Arrival.REPEAT
     for seq in range(WINDOW):  # the window moves on past it, across the wrap
         memory.receive(seq, command=False)
-    assert memory.receive(65535, command=True).verdict is Verdict.TOO_OLD
+    assert memory.receive(65535, command=True).arrival is Arrival.TOO_OLD
     assert memory.remembered == 0
     assert memory.hello(1, 9) is False and memory.hello(2, 10) is True
 

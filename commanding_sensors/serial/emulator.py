@@ -40,7 +40,7 @@ from .messages import (
     Status,
     Welcome,
 )
-from .session import Deduplicator, Ticket, Verdict
+from .session import Arrival, Deduplicator, Ticket
 
 log = logging.getLogger(__name__)
 
@@ -144,18 +144,18 @@ class Emulator:
             self._reply(seq, Error(ErrorCode.NOT_CONNECTED, "say HELLO first"))
             return
         else:
-            decision = self.sessions.receive(seq, isinstance(message, Execute))
-            if decision.verdict is Verdict.TOO_OLD:
+            receipt = self.sessions.receive(seq, isinstance(message, Execute))
+            if receipt.arrival is Arrival.TOO_OLD:
                 self.stats.too_old += 1
                 level = logging.WARNING if worth_logging(self.stats.too_old) else logging.DEBUG
                 log.log(level, "emulator: seq %d is behind the window: refused", seq)
                 self._reply(seq, Error(ErrorCode.TOO_OLD, "sequence number behind the window"))
                 return
-            ticket = decision.ticket
-            if decision.verdict is not Verdict.NEW:
+            ticket = receipt.ticket
+            if receipt.arrival is not Arrival.NEW:
                 self.stats.duplicates += 1
-                if decision.reply is not None:  # else: in progress, its reply will come
-                    self._send(decision.reply)
+                if receipt.reply is not None:  # else: in progress, its reply will come
+                    self._send(receipt.reply)
                 return
         job = (seq, message, new_session, ticket, self.sessions.generation)
         if isinstance(message, Execute):

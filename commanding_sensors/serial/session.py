@@ -15,7 +15,7 @@ seconds.
   remembers the replies to the commands among the last :data:`WINDOW` numbers, of
   requests of every kind.  A command numbered inside the window that it has seen
   is answered from memory, never carried out again; one numbered behind the
-  window is refused as :attr:`Verdict.TOO_OLD`, never carried out at all.  A
+  window is refused as :attr:`Arrival.TOO_OLD`, never carried out at all.  A
   ``HELLO`` of the same session keeps what it remembers (the driver coming back
   after an outage goes on numbering); one of another session forgets it.
 """
@@ -73,7 +73,7 @@ class Numbering:
         self._in_flight.pop(seq, None)
 
 
-class Verdict(Enum):
+class Arrival(Enum):
     """What the robot does with a request that arrived."""
 
     NEW = "new"
@@ -87,10 +87,10 @@ class Verdict(Enum):
 
 
 @dataclass(frozen=True, slots=True)
-class Decision:
-    verdict: Verdict
+class Receipt:
+    arrival: Arrival
     reply: bytes | None = None
-    """The remembered reply, for :attr:`Verdict.REPEAT`."""
+    """The remembered reply, for :attr:`Arrival.REPEAT`."""
     ticket: Ticket | None = None
     """For a new command: what to give :meth:`Deduplicator.answered` with its reply."""
 
@@ -158,21 +158,21 @@ class Deduplicator:
         self._place(seq)
         return new
 
-    def receive(self, seq: int, command: bool) -> Decision:
+    def receive(self, seq: int, command: bool) -> Receipt:
         """A request numbered ``seq`` arrived (``command``: it changes the robot, so
         it must not run twice; reads and pings may)."""
         at = self._place(seq)
         if at is None:
             self.stats.too_old += 1
-            return Decision(Verdict.TOO_OLD)
+            return Receipt(Arrival.TOO_OLD)
         if not command:
-            return Decision(Verdict.NEW)
+            return Receipt(Arrival.NEW)
         if at in self._memory:
             self.stats.repeats += 1
             reply = self._memory[at]
-            return Decision(Verdict.IN_PROGRESS if reply is None else Verdict.REPEAT, reply)
+            return Receipt(Arrival.IN_PROGRESS if reply is None else Arrival.REPEAT, reply)
         self._memory[at] = None
-        return Decision(Verdict.NEW, ticket=(self._generation, at))
+        return Receipt(Arrival.NEW, ticket=(self._generation, at))
 
     def answered(self, ticket: Ticket, reply: bytes) -> None:
         """The reply to the command of ``ticket``, remembered if the command still is
