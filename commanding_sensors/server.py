@@ -280,7 +280,7 @@ class Server:
         # A dict, not a set: records go to subscribers in the order they subscribed.
         self._subscriptions: dict[Subscription, None] = {}
         self._state: RobotState | None = None
-        self._control: Control | None = None
+        self._control: Control | None = None  # the last record :attr:`control` built
         self._failures = 0  # commands the robot failed since it last executed one
         self._tasks: asyncio.TaskGroup | None = None
         self._arbiter: asyncio.Task[None] | None = None
@@ -634,11 +634,7 @@ class Server:
                 control = core.control
                 core.executed(outcome, reason, self._loop.time())
                 if core.control is not control:
-                    entry = winner.client
-                    self._control = Control(
-                        client=entry.name, client_id=entry.id, since=core.control_since
-                    )
-                    logger.info("Control: client %d (%s)", entry.id, entry.name)
+                    logger.info("Control: client %d (%s)", winner.client.id, winner.client.name)
                 if outcome is Outcome.ACCEPTED:
                     self._accepted_event.set()
                 self._flush()
@@ -786,7 +782,6 @@ class Server:
             if core.control is not None and now >= last + config.idle_after:
                 logger.info("Idle: no command accepted for %.2f s", now - last)
                 core.go_idle(now)
-                self._control = None
                 self._flush()
             deadman = config.deadman
             due = deadman is not None and now >= max(last + deadman, retry_at)
@@ -837,8 +832,15 @@ class Server:
 
     @property
     def control(self) -> Control | None:
-        """Who has control and since when; ``None`` when idle."""
-        return self._control
+        """Who has control and since when; ``None`` when idle (the core's, as a
+        record, built again only when control changes)."""
+        entry, since = self._core.control, self._core.control_since
+        if entry is None:
+            return None
+        record = self._control
+        if record is None or record.client_id != entry.id or record.since != since:
+            record = self._control = Control(client=entry.name, client_id=entry.id, since=since)
+        return record
 
     @property
     def active_client(self) -> str | None:
