@@ -18,10 +18,29 @@ tested here alone, h11-style::
     [out.outcome for out in core.drain() if isinstance(out, Answer)]  # [accepted]
 
 The rules of one decision are :func:`~commanding_sensors.decision.decide`'s.
+
+Streams (twist_mux's rule, per client)
+--------------------------------------
+A client connected with a *control hold* (``hold`` seconds > 0) keeps control
+while it streams: for ``hold`` seconds after each of its accepted commands, every
+command of lower priority from another client is rejected (at ``submit``, or at
+its decision if the hold began after it was submitted), its verdict naming the
+holder's last executed command.  The hold ends when that time is up, when its
+client disconnects or calls :meth:`Arbitration.release`, or when a command
+submitted with ``release=True`` is answered.  A *heartbeat lock* (a lock with a
+``timeout``) is engaged whenever its owner has not renewed it within its timeout.
+
+Both are about time passing, and the core reads no clock: every event first
+catches up with the time it is given (:meth:`Arbitration.tick`), and the shell
+calls ``tick`` itself at :attr:`Arbitration.next_deadline` so that a hold's end
+or a lock's engaging is announced on time even when nothing else happens.  With no
+holds and no heartbeat locks ``next_deadline`` is infinite and nothing of this
+runs: the paper's rule (decide among commands that arrive together) is unchanged.
 """
 
 from __future__ import annotations
 
+import math
 import random
 from collections import deque
 from typing import Literal
@@ -31,15 +50,19 @@ from pydantic import BaseModel, ConfigDict, Field
 from .commands import Command, Outcome, Priority
 from .decision import Choice, decide, refuses
 from .errors import CommandingSensorsError
+from .robot import CommandOutOfLimits
 
 __all__ = [
     "Answer",
     "Arbitration",
     "ClientDisconnected",
     "ClientEntry",
+    "ClientLimitExceeded",
+    "ClientSettings",
     "DecisionData",
     "ExitEntry",
     "LockEntry",
+    "LockError",
     "NoticeData",
     "NoticeEvent",
     "Pending",
@@ -55,6 +78,16 @@ class ServerStopped(CommandingSensorsError, RuntimeError):
 
 class ClientDisconnected(CommandingSensorsError, RuntimeError):
     """This client was disconnected from the server."""
+
+
+class ClientLimitExceeded(CommandOutOfLimits):
+    """A command is over its client's own limit (``max_speed``, ``max_turn_rate``)
+    and the client was connected without ``clamp``; the message names the field,
+    the value and the limit."""
+
+
+class LockError(CommandingSensorsError, RuntimeError):
+    """A lock cannot do that: renewing a lock that has no timeout, or one released."""
 
 
 class UnknownClient(CommandingSensorsError, KeyError):
@@ -91,6 +124,11 @@ class ServerConfig(BaseModel):
         32, ge=0, description="submissions of each kind a Decision record lists (memory bound)"
     )
     seed: int = Field(0, description="seed of the tie-break between equal priorities")
+    default_hold: float = Field(
+        0.0,
+        ge=0.0,
+        description="control hold (s) of clients connected without one; 0: the paper's rule",
+    )
     subscriber_queue: int = Field(10_000, ge=1, description="records buffered per subscriber")
 
 
@@ -109,6 +147,8 @@ NoticeEvent = Literal[
     "deadman",
     "crash",
     "stop-failed",
+    "hold",
+    "hold-end",
 ]
 
 
@@ -128,6 +168,27 @@ def valid_priority(priority: int) -> int:
     return _PriorityArg(priority=priority).priority
 
 
+class ClientSettings(BaseModel):
+    """How a client is arbitrated besides its priority (validated at ``connect``).
+
+    ``hold``: seconds it keeps control after each accepted command (0: none, the
+    paper's rule; ``math.inf``: until it releases or disconnects).  ``max_speed``
+    (m/s) bounds ``speed`` and ``|linear|``, ``max_turn_rate`` (rad/s) bounds
+    ``|angular|`` of its commands; ``clamp``: bring a command over a limit down to
+    it (the verdict says ``clamped``) instead of refusing it at ``submit``."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True)
+
+    hold: float = Field(0.0, ge=0.0, allow_inf_nan=True)
+    max_speed: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    max_turn_rate: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    clamp: bool = False
+
+
+class _TimeoutArg(BaseModel):
+    timeout: float = Field(gt=0.0, allow_inf_nan=False, strict=True)
+
+
 def valid_name(name: str) -> str:
     """``name`` if it is a non-empty string; else a ValidationError naming it."""
     return _NameArg(name=name).name
@@ -137,24 +198,69 @@ def valid_name(name: str) -> str:
 
 
 class ClientEntry:
-    """A connected client as the core knows it."""
+    """A connected client as the core knows it.
 
-    __slots__ = ("accepted", "connected", "id", "name", "priority", "rejected")
+    Its control hold is active while ``now < held_until``; ``hold_priority`` is the
+    priority of the command that renewed it last, ``last_accepted`` that command
+    (what a command the hold rejects is told was executed)."""
 
-    def __init__(self, name: str, id: int, priority: int) -> None:
+    __slots__ = (
+        "accepted",
+        "clamp",
+        "connected",
+        "held_until",
+        "hold",
+        "hold_priority",
+        "id",
+        "last_accepted",
+        "limited",
+        "max_speed",
+        "max_turn_rate",
+        "name",
+        "priority",
+        "rejected",
+    )
+
+    def __init__(
+        self, name: str, id: int, priority: int, settings: ClientSettings | None = None
+    ) -> None:
+        settings = settings if settings is not None else _NO_SETTINGS
         self.name = name
         self.id = id
         self.priority = priority
         self.connected = True
         self.accepted = 0
         self.rejected = 0
+        self.hold = settings.hold
+        self.held_until = -math.inf
+        self.hold_priority = priority
+        self.last_accepted: Pending | None = None
+        self.max_speed = settings.max_speed
+        self.max_turn_rate = settings.max_turn_rate
+        self.clamp = settings.clamp
+        self.limited = self.max_speed is not None or self.max_turn_rate is not None
+
+
+_NO_SETTINGS = ClientSettings()
 
 
 class Pending:
     """A submitted command waiting for its verdict.  ``token`` is the shell's (the
-    future its submitter awaits); the core only carries it."""
+    future its submitter awaits); the core only carries it.  ``clamped``: the
+    command was brought down to its client's limits; ``release``: its answer ends
+    its client's control hold."""
 
-    __slots__ = ("answered", "client", "command", "id", "priority", "submitted_at", "token")
+    __slots__ = (
+        "answered",
+        "clamped",
+        "client",
+        "command",
+        "id",
+        "priority",
+        "release",
+        "submitted_at",
+        "token",
+    )
 
     def __init__(
         self,
@@ -164,6 +270,8 @@ class Pending:
         command: Command,
         submitted_at: float,
         token: object,
+        clamped: bool = False,
+        release: bool = False,
     ) -> None:
         self.id = id
         self.client = client
@@ -172,17 +280,25 @@ class Pending:
         self.submitted_at = submitted_at
         self.token = token
         self.answered = False
+        self.clamped = clamped
+        self.release = release
 
 
 class LockEntry:
-    """A lock: refuses every command of lower priority than ``priority``."""
+    """A lock: while engaged, refuses every command of lower priority than
+    ``priority``.  A plain lock (``timeout`` None) is engaged until released; a
+    heartbeat lock is engaged whenever it was not renewed within ``timeout``
+    (renewed last until ``until``)."""
 
-    __slots__ = ("engaged", "owner", "priority")
+    __slots__ = ("engaged", "owner", "priority", "released", "timeout", "until")
 
-    def __init__(self, priority: int, owner: str) -> None:
+    def __init__(self, priority: int, owner: str, timeout: float | None = None) -> None:
         self.priority = priority
         self.owner = owner
         self.engaged = True
+        self.released = False
+        self.timeout = timeout
+        self.until = -math.inf
 
 
 class ExitEntry:
@@ -280,13 +396,14 @@ Output = Answer | DecisionData | NoticeData
 class _Open:
     """The decision in progress: its number, its choice and its winner."""
 
-    __slots__ = ("choice", "executing", "id", "time")
+    __slots__ = ("choice", "executing", "id", "masked", "time")
 
     def __init__(self, id: int, time: float, choice: Choice[Pending]) -> None:
         self.id = id
         self.time = time
         self.choice = choice
         self.executing = False
+        self.masked: list[Pending] = []  # rejected by a control hold, already answered
 
 
 # ---------------------------------------------------------------------- the core
@@ -314,6 +431,11 @@ class Arbitration:
         self.last_accept: float | None = None
         self.accept_count = 0
         self.verdict_counts: dict[Outcome, int] = dict.fromkeys(Outcome, 0)
+        self.holders: list[ClientEntry] = []  # clients whose control hold is active
+        self.holder: ClientEntry | None = None  # the highest of them
+        self.hold_priority: int | None = None  # its hold's priority
+        self.heartbeats: list[LockEntry] = []  # heartbeat locks not released
+        self.next_deadline = math.inf  # the next hold's end or heartbeat's lapse
         self._rng = random.Random(config.seed)
         self._next_client_id = 1
         self._next_command_id = 1
@@ -348,6 +470,8 @@ class Arbitration:
         elif outcome is Outcome.REJECTED:
             pending.client.rejected += 1
         self.outbox.append(Answer(pending, outcome, now, decision, executed, reason))
+        if pending.release:
+            self.release(pending.client, now)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -372,16 +496,27 @@ class Arbitration:
 
     # ------------------------------------------------------------------ clients
 
-    def connect(self, name: str, priority: int, now: float) -> ClientEntry:
+    def connect(
+        self, name: str, priority: int, now: float, settings: ClientSettings | None = None
+    ) -> ClientEntry:
+        """A new client; ``settings`` (hold, limits) default to no limits and the
+        server's ``default_hold``."""
         name, priority = valid_name(name), valid_priority(priority)
+        if settings is None:
+            settings = ClientSettings(hold=self.config.default_hold)
+        elif not isinstance(settings, ClientSettings):
+            raise TypeError(f"settings: expected ClientSettings, got {settings!r}")
         if self.stopping:
             raise ServerStopped("the server has stopped")
         if name in self.clients:
             raise ValueError(f"name: a client named {name!r} is already connected")
-        entry = ClientEntry(name, self._next_client_id, priority)
+        entry = ClientEntry(name, self._next_client_id, priority, settings)
         self._next_client_id += 1
         self.clients[name] = entry
-        self._notice(now, "connect", name, f"client {entry.id}, priority {priority}")
+        detail = f"client {entry.id}, priority {priority}"
+        if entry.hold:
+            detail += f", hold {entry.hold:g} s"
+        self._notice(now, "connect", name, detail)
         return entry
 
     def client(self, name: str) -> ClientEntry:
@@ -403,6 +538,7 @@ class Arbitration:
         for pending in [p for p in self.pending.values() if p.client is entry]:
             del self.pending[pending.id]
             self._answer(pending, Outcome.REFUSED, now, None, None, "its client disconnected")
+        self._end_hold(entry, now, "its client disconnected")
         self._notice(now, "disconnect", entry.name, "")
 
     def crashed(self, entry: ClientEntry, error: str, now: float) -> None:
@@ -421,8 +557,13 @@ class Arbitration:
         priority: int | None,
         now: float,
         token: object = None,
+        *,
+        clamped: bool = False,
+        release: bool = False,
     ) -> Pending:
-        """Take ``command``; it is pending, or (locked out) answered at once."""
+        """Take ``command``; it is pending, or (locked out, or below a control
+        hold) answered at once.  ``clamped``: :meth:`limit` brought it down to its
+        client's limits; ``release``: its answer ends its client's control hold."""
         if not isinstance(command, Command):
             raise TypeError(f"command: expected a Command, got {command!r}")
         priority = entry.priority if priority is None else valid_priority(priority)
@@ -430,16 +571,56 @@ class Arbitration:
             raise ServerStopped("the server is not running; nothing can be submitted")
         if not entry.connected:
             raise ClientDisconnected(f"client {entry.name!r} is disconnected")
-        pending = Pending(self._next_command_id, entry, priority, command, now, token)
+        if now >= self.next_deadline:
+            self.tick(now)
+        pending = Pending(
+            self._next_command_id, entry, priority, command, now, token, clamped, release
+        )
         self._next_command_id += 1
         if (self.lock_priority is not None or self.triggered) and refuses(
             command, priority, self.lock_priority, self.triggered > 0
         ):
             self._answer(pending, Outcome.REFUSED, now, None, None, self.refusal_reason())
+        elif self.hold_priority is not None and self._held(pending):
+            self._answer_held(pending, now, None)
         else:
             self.pending[pending.id] = pending
             self.arrivals += 1
         return pending
+
+    def limit(self, entry: ClientEntry, command: Command) -> tuple[Command, bool]:
+        """``command`` within its client's limits, and whether it had to be clamped:
+        over a limit it is brought down to it if the client clamps, else
+        :class:`ClientLimitExceeded` names the field, the value and the limit."""
+        changes: dict[str, float] = {}
+        if entry.max_speed is not None:
+            top = entry.max_speed
+            if command.speed is not None and command.speed > top:
+                changes["speed"] = self._over(entry, command, "speed", command.speed, top, "m/s")
+            if command.linear is not None and abs(command.linear) > top:
+                over = self._over(entry, command, "linear", command.linear, top, "m/s")
+                changes["linear"] = math.copysign(over, command.linear)
+        if entry.max_turn_rate is not None and command.angular is not None:
+            top = entry.max_turn_rate
+            if abs(command.angular) > top:
+                over = self._over(entry, command, "angular", command.angular, top, "rad/s")
+                changes["angular"] = math.copysign(over, command.angular)
+        if not changes:
+            return command, False
+        # the clamped values lie within the fields' constraints: no validation to redo
+        return command.model_copy(update=changes), True
+
+    @staticmethod
+    def _over(
+        entry: ClientEntry, command: Command, field: str, value: float, top: float, unit: str
+    ) -> float:
+        if not entry.clamp:
+            setting = "max_speed" if unit == "m/s" else "max_turn_rate"
+            raise ClientLimitExceeded(
+                f"{command.name} {field} = {value!r}: client {entry.name!r} may go at most "
+                f"{top:g} {unit} ({setting}={top:g})"
+            )
+        return top
 
     def withdraw(self, pending: Pending, now: float) -> None:
         """Its submitter gave up: if it is still pending (its decision has not
@@ -463,6 +644,13 @@ class Arbitration:
         :meth:`executed` (or :meth:`abandon`), which answers it and the losers."""
         if self._open is not None:
             raise AssertionError("a decision is already open")
+        if now >= self.next_deadline:
+            self.tick(now)
+        masked: list[Pending] = []
+        if self.hold_priority is not None:  # a hold that began after they were submitted
+            masked = [p for p in batch if self._held(p)]
+            if masked:
+                batch = [p for p in batch if not self._held(p)]
         choice = decide(
             batch,
             now=now,
@@ -473,6 +661,9 @@ class Arbitration:
         )
         decision = self._open = _Open(self._next_decision_id, now, choice)
         self._next_decision_id += 1
+        for pending in masked:
+            self._answer_held(pending, now, decision.id)
+        decision.masked = masked
         for pending in choice.expired:
             self._answer(pending, Outcome.EXPIRED, now, decision.id, None, "older than its ttl")
         if choice.refused:
@@ -490,10 +681,12 @@ class Arbitration:
         decision = self._open
         if decision is None or decision.choice.winner is None:
             raise AssertionError("no decision is executing")
+        if now >= self.next_deadline:
+            self.tick(now)
         decision.executing = False
         winner = decision.choice.winner
         if outcome is Outcome.ACCEPTED:
-            self._accepted(winner.client, now)
+            self._accepted(winner, now)
         self._answer(winner, outcome, now, decision.id, winner, reason)
         lost = f"lost to {winner.command.name} from {winner.client.id}"
         if outcome is not Outcome.ACCEPTED:
@@ -529,8 +722,11 @@ class Arbitration:
         assert decision is not None
         self._open = None
         choice, keep = decision.choice, self.config.decision_keep
-        kept = (choice.rejected[:keep], choice.expired[:keep], choice.refused[:keep])
-        everyone = len(choice.rejected) + len(choice.expired) + len(choice.refused)
+        losers = choice.rejected
+        if decision.masked:
+            losers = sorted(decision.masked + losers, key=_submitted)
+        kept = (losers[:keep], choice.expired[:keep], choice.refused[:keep])
+        everyone = len(losers) + len(choice.expired) + len(choice.refused)
         data = DecisionData(
             decision.id,
             decision.time,
@@ -548,13 +744,96 @@ class Arbitration:
 
     # ------------------------------------------------------------------ control
 
-    def _accepted(self, entry: ClientEntry, now: float) -> None:
+    def _accepted(self, winner: Pending, now: float) -> None:
+        entry = winner.client
         self.last_accept = now
         self.accept_count += 1
         if self.control is not entry:
             self.control = entry
             self.control_since = now
             self._notice(now, "control", entry.name, f"client {entry.id}")
+        if entry.hold and not winner.release:
+            self._renew_hold(winner, now)
+
+    # ------------------------------------------------------------------ control holds
+
+    def _held(self, pending: Pending) -> bool:
+        """True if the active control hold rejects ``pending`` (a command of lower
+        priority than the hold's, from another client)."""
+        hold = self.hold_priority
+        return hold is not None and pending.priority > hold and pending.client is not self.holder
+
+    def _answer_held(self, pending: Pending, now: float, decision: int | None) -> None:
+        holder = self.holder
+        assert holder is not None and holder.last_accepted is not None
+        last = holder.last_accepted
+        self._answer(
+            pending,
+            Outcome.REJECTED,
+            now,
+            decision,
+            last,
+            f"held by {holder.name} (client {holder.id}): lost to {last.command.name} "
+            f"from {holder.id}",
+        )
+
+    def _renew_hold(self, winner: Pending, now: float) -> None:
+        entry = winner.client
+        entry.held_until = now + entry.hold
+        entry.hold_priority = winner.priority
+        entry.last_accepted = winner
+        if entry not in self.holders:
+            self.holders.append(entry)
+            self._notice(
+                now, "hold", entry.name, f"for {entry.hold:g} s at priority {winner.priority}"
+            )
+        self._holds_changed()
+
+    def release(self, entry: ClientEntry, now: float) -> None:
+        """``entry`` lets its control hold go now (if it has one active)."""
+        self._end_hold(entry, now, "released")
+
+    def _end_hold(self, entry: ClientEntry, now: float, why: str) -> None:
+        if entry in self.holders:
+            self.holders.remove(entry)
+            entry.held_until = -math.inf
+            entry.last_accepted = None
+            self._notice(now, "hold-end", entry.name, why)
+            self._holds_changed()
+
+    def _holds_changed(self) -> None:
+        holder = min(self.holders, key=_hold_priority, default=None)
+        self.holder = holder
+        self.hold_priority = holder.hold_priority if holder is not None else None
+        self._deadline()
+
+    def _deadline(self) -> None:
+        self.next_deadline = min(
+            min((e.held_until for e in self.holders), default=math.inf),
+            min((lock.until for lock in self.heartbeats if not lock.engaged), default=math.inf),
+        )
+
+    def tick(self, now: float) -> None:
+        """Time has come to ``now``: control holds whose time is up end, heartbeat
+        locks not renewed in time engage (refusing what they must)."""
+        if now < self.next_deadline:
+            return
+        for entry in [e for e in self.holders if e.held_until <= now]:
+            self._end_hold(entry, now, f"no command accepted for {entry.hold:g} s")
+        lapsed = [lock for lock in self.heartbeats if not lock.engaged and lock.until <= now]
+        for lock in lapsed:
+            lock.engaged = True
+            self.locks.append(lock)
+            self._notice(
+                now,
+                "lock",
+                lock.owner or None,
+                f"priority {lock.priority}: not renewed within {lock.timeout:g} s",
+            )
+        if lapsed:
+            self._locks_changed()
+            self._refuse_pending(now)
+        self._deadline()
 
     def go_idle(self, now: float) -> None:
         """Nobody has control any more (nothing accepted for ``idle_after``)."""
@@ -575,15 +854,52 @@ class Arbitration:
 
     # ------------------------------------------------------------------ locks, exits
 
-    def lock(self, priority: int, owner: str, now: float) -> LockEntry:
-        entry = LockEntry(valid_priority(priority), owner)
+    def lock(
+        self, priority: int, owner: str, now: float, timeout: float | None = None
+    ) -> LockEntry:
+        """A lock, engaged now.  With a ``timeout`` it is a heartbeat lock: engaged
+        until :meth:`renew` and again whenever not renewed within ``timeout``."""
+        priority = valid_priority(priority)
+        if timeout is not None:
+            timeout = _TimeoutArg(timeout=timeout).timeout
+        if now >= self.next_deadline:
+            self.tick(now)
+        entry = LockEntry(priority, owner, timeout)
         self.locks.append(entry)
+        if timeout is not None:
+            self.heartbeats.append(entry)
         self._locks_changed()
-        self._notice(now, "lock", owner or None, f"priority {entry.priority}")
+        detail = f"priority {entry.priority}"
+        if timeout is not None:
+            detail += f", heartbeat {timeout:g} s"
+        self._notice(now, "lock", owner or None, detail)
         self._refuse_pending(now)
         return entry
 
+    def renew(self, entry: LockEntry, now: float) -> None:
+        """The heartbeat of a heartbeat lock: it is released until ``now + timeout``."""
+        if entry.timeout is None:
+            raise LockError(f"the lock at priority {entry.priority} has no timeout to renew")
+        if entry.released:
+            raise LockError(f"the lock at priority {entry.priority} was released")
+        if now >= self.next_deadline:
+            self.tick(now)
+        entry.until = now + entry.timeout
+        if entry.engaged:
+            entry.engaged = False
+            self.locks.remove(entry)
+            self._locks_changed()
+            self._notice(now, "unlock", entry.owner or None, f"priority {entry.priority}: renewed")
+        self._deadline()
+
     def unlock(self, entry: LockEntry, now: float) -> None:
+        """Release ``entry`` for good (a heartbeat lock then never engages again)."""
+        if entry.released:
+            return
+        entry.released = True
+        if entry.timeout is not None:
+            self.heartbeats.remove(entry)
+            self._deadline()
         if entry.engaged:
             entry.engaged = False
             self.locks.remove(entry)
@@ -643,3 +959,11 @@ class Arbitration:
         for pending in refused:
             del self.pending[pending.id]
             self._answer(pending, Outcome.REFUSED, now, None, None, reason)
+
+
+def _submitted(pending: Pending) -> int:
+    return pending.id
+
+
+def _hold_priority(entry: ClientEntry) -> int:
+    return entry.hold_priority

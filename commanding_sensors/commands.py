@@ -149,6 +149,10 @@ CommandField = Annotated[Command, WrapValidator(_keep_command)]
 """A command inside another record (submission, verdict)."""
 
 
+def _false(value: object) -> bool:
+    return value is False
+
+
 class Outcome(StrEnum):
     """What became of a submitted command.  Every command gets exactly one."""
 
@@ -187,6 +191,9 @@ class Verdict(BaseModel):
     accepted; the winner, if it was rejected; ``None`` if nothing was chosen).
     ``decision`` is the number of the decision that answered it (``None`` when it
     was answered outside a decision, e.g. refused by an emergency lock).
+    ``clamped``: the command was over its client's limits and brought down to them
+    (``command`` is the clamped one); left out of the JSON when false, so records
+    of clients without limits read as they always did.
     """
 
     model_config = ConfigDict(frozen=True)
@@ -203,6 +210,7 @@ class Verdict(BaseModel):
     submitted_at: float
     decided_at: float
     reason: str = ""
+    clamped: bool = Field(False, exclude_if=_false)
 
     def log_line(self) -> str:
         """The paper's style: ``Accepted GO-FRWD from 2``."""

@@ -10,6 +10,7 @@ server nor asyncio's tasks.
 from __future__ import annotations
 
 import asyncio
+import math
 from collections import deque
 from collections.abc import Awaitable
 from typing import TYPE_CHECKING, Generic, Protocol, TypeVar, overload
@@ -53,14 +54,24 @@ class ServerPort(Protocol):
     """The server as its handles see it, and nothing else of it."""
 
     def submit_for(
-        self, client: Client, command: Command, priority: int | None, *, watch: bool
+        self,
+        client: Client,
+        command: Command,
+        priority: int | None,
+        *,
+        watch: bool,
+        release: bool = False,
     ) -> tuple[Pending, asyncio.Future[Verdict]]: ...
 
     def withdraw(self, pending: Pending) -> None: ...
 
     def disconnect_client(self, client: Client) -> None: ...
 
+    def release_control(self, client: Client) -> None: ...
+
     def release_lock(self, lock: Lock) -> None: ...
+
+    def renew_lock(self, lock: Lock) -> None: ...
 
     def release_hold(self) -> None: ...
 
@@ -82,6 +93,8 @@ class Client:
 
     ``priority`` is the default priority of its commands (changeable at run time by
     ``Server.set_priority``); ``id`` is its number, as the paper's logs print it.
+    ``hold``, ``max_speed``, ``max_turn_rate`` and ``clamp`` are the settings it
+    was connected with (see ``Server.connect``).
     """
 
     __slots__ = ("_entry", "server")
@@ -95,6 +108,15 @@ class Client:
     connected: _Read[bool] = _Read()
     accepted: _Read[int] = _Read("How many of its commands were accepted.")
     rejected: _Read[int] = _Read("How many of its commands lost their decision.")
+    hold: _Read[float] = _Read("Seconds it keeps control after each accepted command.")
+    max_speed: _Read[float | None] = _Read("Its limit on speed and |linear| (m/s).")
+    max_turn_rate: _Read[float | None] = _Read("Its limit on |angular| (rad/s).")
+    clamp: _Read[bool] = _Read("Commands over its limits are clamped, not refused.")
+
+    @property
+    def holding(self) -> bool:
+        """True while its control hold is active (as of the server's last event)."""
+        return self._entry.held_until != -math.inf
 
     @property
     def priority(self) -> int:
@@ -108,25 +130,38 @@ class Client:
         return f"Client({self.name!r}, id={self.id}, priority={self.priority})"
 
     def submit_nowait(
-        self, command: Command, *, priority: int | None = None
+        self, command: Command, *, priority: int | None = None, release: bool = False
     ) -> asyncio.Future[Verdict]:
         """Submit ``command`` and return at once a future of its verdict.  Cancelling
         the future before its decision withdraws the command."""
-        return self.server.submit_for(self, command, priority, watch=True)[1]
+        return self.server.submit_for(self, command, priority, watch=True, release=release)[1]
 
-    async def submit(self, command: Command, *, priority: int | None = None) -> Verdict:
+    async def submit(
+        self, command: Command, *, priority: int | None = None, release: bool = False
+    ) -> Verdict:
         """Submit ``command`` (at this client's priority unless ``priority`` is given)
         and wait for its verdict.  Cancelled before its decision (a timeout, say), the
-        command is withdrawn and never executed."""
-        pending, future = self.server.submit_for(self, command, priority, watch=False)
+        command is withdrawn and never executed.
+
+        ``release``: this client lets its control hold go once the command is
+        answered (``submit(Command.stop(), release=True)``: stop, then hand over)."""
+        pending, future = self.server.submit_for(
+            self, command, priority, watch=False, release=release
+        )
         try:
             return await future
         except asyncio.CancelledError:
             self.server.withdraw(pending)
             raise
 
+    def release(self) -> None:
+        """Let this client's control hold go now: the next command of lower
+        priority can win again."""
+        self.server.release_control(self)
+
     def disconnect(self) -> None:
-        """Leave the server; pending commands of this client are refused."""
+        """Leave the server; pending commands of this client are refused (and its
+        control hold ends)."""
         self.server.disconnect_client(self)
 
     @property
@@ -140,7 +175,11 @@ class Client:
 
 
 class Lock:
-    """While engaged, refuses every command of lower priority than ``priority``."""
+    """While engaged, refuses every command of lower priority than ``priority``.
+
+    A heartbeat lock (``Server.lock(..., timeout=s)``) is engaged whenever it was
+    not renewed within ``timeout``: :meth:`renew` is its heartbeat (a dead-man
+    button held), :meth:`release` removes it for good."""
 
     __slots__ = ("_entry", "server")
 
@@ -150,7 +189,13 @@ class Lock:
 
     priority: _Read[int] = _Read()
     owner: _Read[str] = _Read()
-    engaged: _Read[bool] = _Read()
+    engaged: _Read[bool] = _Read("Engaged now (as of the server's last event).")
+    timeout: _Read[float | None] = _Read("A heartbeat lock's timeout; None: a plain lock.")
+
+    def renew(self) -> None:
+        """A heartbeat lock's heartbeat: released for the next ``timeout`` seconds
+        (``LockError`` for a plain lock, or one released)."""
+        self.server.renew_lock(self)
 
     def release(self) -> None:
         self.server.release_lock(self)

@@ -28,6 +28,11 @@ Only then does it call :func:`~commanding_sensors.decision.decide` on everything
 pending.  Commands that arrive while the winner is executing wait for the next
 decision.
 
+Streams: a client connected with ``hold=seconds`` keeps control while it streams
+(twist_mux's rule): see :mod:`commanding_sensors.arbitration`.  The server keeps
+one timer, at the core's next deadline (a hold's end, a heartbeat lock's lapse),
+so that those are announced on time.
+
 Every submitted command gets exactly one :class:`~commanding_sensors.commands.Verdict`:
 from a decision, from a lock or emergency exit engaging while it was pending, from
 its client disconnecting, from its submitter giving up, or from the server stopping.
@@ -55,7 +60,10 @@ from .arbitration import (
     Answer,
     Arbitration,
     ClientDisconnected,
+    ClientLimitExceeded,
+    ClientSettings,
     DecisionData,
+    LockError,
     NoticeData,
     NoticeEvent,
     Pending,
@@ -75,11 +83,14 @@ T = TypeVar("T")
 __all__ = [
     "Client",
     "ClientDisconnected",
+    "ClientLimitExceeded",
+    "ClientSettings",
     "Control",
     "Decision",
     "EmergencyExit",
     "Hold",
     "Lock",
+    "LockError",
     "Notice",
     "NoticeEvent",
     "Server",
@@ -114,7 +125,9 @@ class Decision(BaseModel):
 
 
 class Control(BaseModel):
-    """Who has control: the client whose command was accepted last, and since when."""
+    """Who has control: the client whose command was accepted last, and since when.
+    (A client with a control hold keeps it while it streams; ``hold`` and
+    ``hold-end`` notices say when its hold begins and ends.)"""
 
     model_config = ConfigDict(frozen=True)
 
@@ -146,6 +159,10 @@ Trusted = TypeVar("Trusted", Verdict, Submission)
 _FIELDS: dict[type[BaseModel], frozenset[str]] = {
     model: frozenset(model.model_fields) for model in (Verdict, Submission)
 }
+_DEFAULTS: dict[type[BaseModel], dict[str, Any]] = {
+    model: {n: f.default for n, f in model.model_fields.items() if not f.is_required()}
+    for model in (Verdict, Submission)
+}
 
 
 def trusted(model: type[Trusted], values: dict[str, Any]) -> Trusted:
@@ -155,13 +172,21 @@ def trusted(model: type[Trusted], values: dict[str, Any]) -> Trusted:
     are not validated again: the way pydantic's ``model_construct`` makes a model,
     without its generality (every field is given), at a third of a validated
     verdict's cost on the server's hot path.  ``tests/test_server_safety.py``
-    checks that it equals the validated record and dumps the same JSON."""
+    checks that it equals the validated record and dumps the same JSON.  A field
+    with a default may be left out, as in the validated model (the server's own
+    calls give them all)."""
     fields = _FIELDS[model]
+    given: set[str] | frozenset[str] = fields
     if values.keys() != fields:
-        raise AssertionError(f"a {model.__name__} needs exactly {sorted(fields)}")
+        given, defaults = set(values), _DEFAULTS[model]
+        if not given <= fields or not fields - given <= defaults.keys():
+            raise AssertionError(
+                f"a {model.__name__} needs exactly {sorted(fields)} (the defaults optional)"
+            )
+        values = {name: values.get(name, defaults.get(name)) for name in model.model_fields}
     record = model.__new__(model)
     _set_attribute(record, "__dict__", values)
-    _set_attribute(record, "__pydantic_fields_set__", set(fields))
+    _set_attribute(record, "__pydantic_fields_set__", set(given))
     _set_attribute(record, "__pydantic_extra__", None)
     _set_attribute(record, "__pydantic_private__", None)
     return record
@@ -287,6 +312,8 @@ class Server:
         self._watchdog: asyncio.Task[None] | None = None
         self._client_tasks: dict[asyncio.Task[None], None] = {}
         self._loop: asyncio.AbstractEventLoop  # set on entry
+        self._timer: asyncio.TimerHandle | None = None  # at the core's next deadline
+        self._timer_at = math.inf
         # The loop's clock once entered; before, 0 (a client connecting early).
         self._time: Callable[[], float] = _before_start
 
@@ -343,6 +370,9 @@ class Server:
             except asyncio.CancelledError:
                 cancelled = True
             finally:
+                if self._timer is not None:
+                    self._timer.cancel()
+                    self._timer = None
                 try:
                     # Whatever happened, the robot is stopped.  A second cancellation
                     # does not cut the stop short, and the stop itself is bounded by
@@ -418,6 +448,8 @@ class Server:
         """Carry out what the core produced: verdicts to their submitters, records
         to the subscribers, verdicts to the log."""
         core = self._core
+        if core.next_deadline != self._timer_at:
+            self._arm_timer()
         if not core.outbox:
             return
         executed: tuple[Pending | None, Submission | None] = (None, None)
@@ -436,6 +468,25 @@ class Server:
                         Notice(time=out.time, event=out.event, client=out.client, detail=out.detail)
                     )
 
+    def _arm_timer(self) -> None:
+        """One timer, at the core's next deadline (none when it is infinite)."""
+        if not self._core.accepting:
+            return
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        at = self._timer_at = self._core.next_deadline
+        if at != math.inf:
+            self._timer = self._loop.call_at(at, self._on_deadline, at)
+
+    def _on_deadline(self, at: float) -> None:
+        """The core's deadline has come: the event happens at its own time (the
+        loop may run the timer a clock tick early)."""
+        self._timer = None
+        self._core.tick(max(at, self._loop.time()))
+        self._arm_timer()
+        self._flush()
+
     def _deliver(self, answer: Answer, executed: Submission | None) -> None:
         pending = answer.pending
         verdict = trusted(
@@ -453,6 +504,7 @@ class Server:
                 "submitted_at": pending.submitted_at,
                 "decided_at": answer.time,
                 "reason": answer.reason,
+                "clamped": pending.clamped,
             },
         )
         future = cast("asyncio.Future[Verdict] | None", pending.token)
@@ -483,23 +535,64 @@ class Server:
 
     # ------------------------------------------------------------------ clients
 
-    def connect(self, name: str, priority: int = 5) -> Client:
-        """Connect a client under a unique ``name`` with a default ``priority`` (1..10)."""
-        entry = self._core.connect(name, priority, self._time())
+    def connect(
+        self,
+        name: str,
+        priority: int = 5,
+        *,
+        hold: float | None = None,
+        max_speed: float | None = None,
+        max_turn_rate: float | None = None,
+        clamp: bool = False,
+    ) -> Client:
+        """Connect a client under a unique ``name`` with a default ``priority`` (1..10).
+
+        ``hold``: seconds it keeps control after each accepted command, rejecting
+        every command of lower priority meanwhile (twist_mux's timeout; default the
+        server's ``default_hold``, 0: the paper's rule; ``math.inf``: until
+        :meth:`Client.release`).  ``max_speed`` (m/s: ``speed``, ``|linear|``) and
+        ``max_turn_rate`` (rad/s: ``|angular|``) limit its commands: one over a
+        limit is refused at ``submit`` (:class:`ClientLimitExceeded`), or brought
+        down to the limit if ``clamp`` (its verdict says ``clamped``)."""
+        settings = ClientSettings(
+            hold=self.config.default_hold if hold is None else hold,
+            max_speed=max_speed,
+            max_turn_rate=max_turn_rate,
+            clamp=clamp,
+        )
+        entry = self._core.connect(name, priority, self._time(), settings)
         client = self._clients[entry.name] = Client(self, entry)
         logger.info("%s: client %d", entry.name, entry.id)
         self._flush()
         return client
 
-    def run_client(self, name: str, behaviour: ClientBehaviour, priority: int = 5) -> Client:
-        """Connect a client and run ``behaviour(client)`` as a task the server owns.
+    def run_client(
+        self,
+        name: str,
+        behaviour: ClientBehaviour,
+        priority: int = 5,
+        *,
+        hold: float | None = None,
+        max_speed: float | None = None,
+        max_turn_rate: float | None = None,
+        clamp: bool = False,
+    ) -> Client:
+        """Connect a client (see :meth:`connect`) and run ``behaviour(client)`` as a
+        task the server owns.
 
         If the behaviour raises, the error is logged, the client is disconnected and
         its pending commands refused; the server and the other clients go on.  When
         the behaviour returns, the client is disconnected.
         """
         tasks = self._task_group()
-        client = self.connect(name, priority)
+        client = self.connect(
+            name,
+            priority,
+            hold=hold,
+            max_speed=max_speed,
+            max_turn_rate=max_turn_rate,
+            clamp=clamp,
+        )
         task = tasks.create_task(self._run_behaviour(client, behaviour), name=f"client-{name}")
         self._client_tasks[task] = None
         task.add_done_callback(self._forget_client_task)
@@ -536,6 +629,11 @@ class Server:
         self._core.set_priority(name, priority, self._time())
         self._flush()
 
+    def release_control(self, client: Client) -> None:
+        """End ``client``'s control hold now (what :meth:`Client.release` calls)."""
+        self._core.release(client._entry, self._time())
+        self._flush()
+
     def disconnect_client(self, client: Client) -> None:
         """Disconnect ``client`` (what :meth:`Client.disconnect` calls)."""
         if not client.connected:
@@ -547,17 +645,32 @@ class Server:
     # ------------------------------------------------------------------ submission
 
     def submit_for(
-        self, client: Client, command: Command, priority: int | None, *, watch: bool
+        self,
+        client: Client,
+        command: Command,
+        priority: int | None,
+        *,
+        watch: bool,
+        release: bool = False,
     ) -> tuple[Pending, asyncio.Future[Verdict]]:
         """Submit ``command`` for ``client`` (what :meth:`Client.submit` calls).
 
         ``watch``: a cancelled future withdraws the command (for futures handed to
         the caller; :meth:`Client.submit` withdraws by itself when it is cancelled,
-        which spares a callback per command)."""
+        which spares a callback per command).  ``release``: its answer ends the
+        client's control hold."""
         if not isinstance(command, Command):
             raise TypeError(f"command: expected a Command, got {command!r}")
+        entry, clamped = client._entry, False
+        if entry.limited:  # the client's own limits (raises ClientLimitExceeded)
+            command, clamped = self._core.limit(entry, command)
         self.robot.limits.check(command)  # raises CommandOutOfLimits, naming the field
-        pending = self._core.submit(client._entry, command, priority, self._time())
+        if clamped or release:
+            pending = self._core.submit(
+                entry, command, priority, self._time(), clamped=clamped, release=release
+            )
+        else:
+            pending = self._core.submit(entry, command, priority, self._time())
         # (the core refuses submissions before the server starts: there is a loop)
         future: asyncio.Future[Verdict] = self._loop.create_future()
         pending.token = future
@@ -677,14 +790,21 @@ class Server:
 
     # ------------------------------------------------------------------ locks, exits
 
-    def lock(self, priority: int, owner: str = "") -> Lock:
+    def lock(self, priority: int, owner: str = "", *, timeout: float | None = None) -> Lock:
         """Engage a lock: every command of lower priority is refused until released.
 
-        Pending commands it refuses are answered at once.
+        With a ``timeout`` (s) it is a heartbeat lock (twist_mux's lock timeout, a
+        dead-man button): engaged now and whenever :meth:`Lock.renew` was not called
+        within ``timeout``.  Pending commands it refuses are answered at once.
         """
-        entry = self._core.lock(priority, owner, self._time())
+        entry = self._core.lock(priority, owner, self._time(), timeout)
         self._flush()
         return Lock(self, entry)
+
+    def renew_lock(self, lock: Lock) -> None:
+        """Renew a heartbeat lock (what :meth:`Lock.renew` calls)."""
+        self._core.renew(lock._entry, self._time())
+        self._flush()
 
     def release_lock(self, lock: Lock) -> None:
         """Release ``lock`` (what :meth:`Lock.release` calls)."""
