@@ -581,8 +581,8 @@ class Arbitration:
             command, priority, self.lock_priority, self.triggered > 0
         ):
             self._answer(pending, Outcome.REFUSED, now, None, None, self.refusal_reason())
-        elif self.hold_priority is not None and self._held(pending):
-            self._answer_held(pending, now, None)
+        elif self.hold_priority is not None and (holder := self._held_by(pending)):
+            self._answer_held(pending, holder, now, None)
         else:
             self.pending[pending.id] = pending
             self.arrivals += 1
@@ -646,11 +646,11 @@ class Arbitration:
             raise AssertionError("a decision is already open")
         if now >= self.next_deadline:
             self.tick(now)
-        masked: list[Pending] = []
+        masked: list[tuple[Pending, ClientEntry]] = []
         if self.hold_priority is not None:  # a hold that began after they were submitted
-            masked = [p for p in batch if self._held(p)]
+            masked = [(p, h) for p in batch if (h := self._held_by(p))]
             if masked:
-                batch = [p for p in batch if not self._held(p)]
+                batch = [p for p in batch if not self._held_by(p)]
         choice = decide(
             batch,
             now=now,
@@ -661,9 +661,9 @@ class Arbitration:
         )
         decision = self._open = _Open(self._next_decision_id, now, choice)
         self._next_decision_id += 1
-        for pending in masked:
-            self._answer_held(pending, now, decision.id)
-        decision.masked = masked
+        for pending, holder in masked:
+            self._answer_held(pending, holder, now, decision.id)
+        decision.masked = [pending for pending, _ in masked]
         for pending in choice.expired:
             self._answer(pending, Outcome.EXPIRED, now, decision.id, None, "older than its ttl")
         if choice.refused:
@@ -757,15 +757,21 @@ class Arbitration:
 
     # ------------------------------------------------------------------ control holds
 
-    def _held(self, pending: Pending) -> bool:
-        """True if the active control hold rejects ``pending`` (a command of lower
-        priority than the hold's, from another client)."""
-        hold = self.hold_priority
-        return hold is not None and pending.priority > hold and pending.client is not self.holder
+    def _held_by(self, pending: Pending) -> ClientEntry | None:
+        """The client whose control hold rejects ``pending``: the highest of the
+        active holds of other clients that are above its priority, if any."""
+        hold, holder = self.hold_priority, self.holder
+        if hold is None or pending.priority <= hold:
+            return None
+        if pending.client is not holder:
+            return holder
+        others = [h for h in self.holders if h is not holder and h.hold_priority < pending.priority]
+        return min(others, key=_hold_priority, default=None)
 
-    def _answer_held(self, pending: Pending, now: float, decision: int | None) -> None:
-        holder = self.holder
-        assert holder is not None and holder.last_accepted is not None
+    def _answer_held(
+        self, pending: Pending, holder: ClientEntry, now: float, decision: int | None
+    ) -> None:
+        assert holder.last_accepted is not None
         last = holder.last_accepted
         self._answer(
             pending,
@@ -802,6 +808,7 @@ class Arbitration:
             self._holds_changed()
 
     def _holds_changed(self) -> None:
+        """The highest active hold (the first of equals: the one held longest)."""
         holder = min(self.holders, key=_hold_priority, default=None)
         self.holder = holder
         self.hold_priority = holder.hold_priority if holder is not None else None
