@@ -15,7 +15,12 @@ import pytest
 
 from commanding_sensors.clock import VirtualEventLoop
 
-VIRTUAL_TIME_MODULES = {"test_server", "test_server_properties", "test_server_safety"}
+VIRTUAL_TIME_MODULES = {
+    "test_server",
+    "test_server_properties",
+    "test_server_safety",
+    "test_streams",
+}
 
 
 def pytest_asyncio_loop_factories(
