@@ -688,11 +688,14 @@ class Arbitration:
         if outcome is Outcome.ACCEPTED:
             self._accepted(winner, now)
         self._answer(winner, outcome, now, decision.id, winner, reason)
-        lost = f"lost to {winner.command.name} from {winner.client.id}"
-        if outcome is not Outcome.ACCEPTED:
-            lost += f", which {outcome}"
-        for pending in decision.choice.rejected:
-            self._answer(pending, Outcome.REJECTED, now, decision.id, winner, lost)
+        rejected = decision.choice.rejected
+        if rejected:
+            lost = f"lost to {winner.command.name} from {winner.client.id}"
+            if outcome is not Outcome.ACCEPTED:
+                lost += f", which {outcome}"
+            answer, number = self._answer, decision.id
+            for pending in rejected:
+                answer(pending, Outcome.REJECTED, now, number, winner, lost)
         self._close(outcome)
 
     def abandon(self, why: str, now: float) -> None:
@@ -722,18 +725,17 @@ class Arbitration:
         assert decision is not None
         self._open = None
         choice, keep = decision.choice, self.config.decision_keep
-        losers = choice.rejected
+        losers, expired, refused = choice.rejected, choice.expired, choice.refused
         if decision.masked:
             losers = sorted(decision.masked + losers, key=_submitted)
-        kept = (losers[:keep], choice.expired[:keep], choice.refused[:keep])
-        everyone = len(losers) + len(choice.expired) + len(choice.refused)
+        omitted = 0
+        if len(losers) > keep or len(expired) > keep or len(refused) > keep:
+            omitted = len(losers) + len(expired) + len(refused)
+            losers, expired, refused = losers[:keep], expired[:keep], refused[:keep]
+            omitted -= len(losers) + len(expired) + len(refused)
+        # (the lists are the choice's own: it ends with this decision, so they are not copied)
         data = DecisionData(
-            decision.id,
-            decision.time,
-            outcome,
-            *kept,
-            omitted=everyone - sum(map(len, kept)),
-            winner=choice.winner,
+            decision.id, decision.time, outcome, losers, expired, refused, omitted, choice.winner
         )
         self.history.append(data)
         self.outbox.append(data)

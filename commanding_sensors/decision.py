@@ -74,12 +74,13 @@ def decide(
     choice: Choice[C] = Choice()
     best: list[C] = []
     best_priority = 1 << 30
+    locked = lock is not None or emergency  # else nothing is refused: spare the calls
     for candidate in pending:
         command = candidate.command
         ttl = command.ttl if command.ttl is not None else default_ttl
         if ttl is not None and now - candidate.submitted_at > ttl:
             choice.expired.append(candidate)
-        elif refuses(command, candidate.priority, lock, emergency):
+        elif locked and refuses(command, candidate.priority, lock, emergency):
             choice.refused.append(candidate)
         elif candidate.priority < best_priority:
             choice.rejected.extend(best)
@@ -89,8 +90,10 @@ def decide(
             best.append(candidate)
         else:
             choice.rejected.append(candidate)
-    if best:
-        index = rng.randrange(len(best)) if len(best) > 1 else 0
+    if len(best) == 1:
+        choice.winner = best[0]
+    elif best:
+        index = rng.randrange(len(best))
         choice.winner = best[index]
         choice.rejected.extend(best[:index] + best[index + 1 :])
     return choice

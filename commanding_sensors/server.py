@@ -184,17 +184,28 @@ def trusted(model: type[Trusted], values: dict[str, Any]) -> Trusted:
                 f"a {model.__name__} needs exactly {sorted(fields)} (the defaults optional)"
             )
         values = {name: values.get(name, defaults.get(name)) for name in model.model_fields}
+    return _record(model, values, set(given))
+
+
+def _record(model: type[Trusted], values: dict[str, Any], fields_set: set[str]) -> Trusted:
+    """The record itself: what :func:`trusted` makes once it has checked the
+    fields, and what the server's hot path makes from a literal that names every
+    field (``tests/test_server_safety.py`` checks those equal validated records)."""
     record = model.__new__(model)
     _set_attribute(record, "__dict__", values)
-    _set_attribute(record, "__pydantic_fields_set__", set(given))
+    _set_attribute(record, "__pydantic_fields_set__", fields_set)
     _set_attribute(record, "__pydantic_extra__", None)
     _set_attribute(record, "__pydantic_private__", None)
     return record
 
 
+_SUBMISSION_FIELDS = set(Submission.model_fields)
+_VERDICT_FIELDS = set(Verdict.model_fields)
+
+
 def _submission(pending: Pending) -> Submission:
     client = pending.client
-    return trusted(
+    return _record(
         Submission,
         {
             "id": pending.id,
@@ -203,35 +214,59 @@ def _submission(pending: Pending) -> Submission:
             "priority": pending.priority,
             "command": pending.command,
         },
+        _SUBMISSION_FIELDS.copy(),
+    )
+
+
+def _verdict(answer: Answer, executed: Submission | None) -> Verdict:
+    pending, client = answer.pending, answer.pending.client
+    return _record(
+        Verdict,
+        {
+            "kind": "verdict",
+            "id": pending.id,
+            "client": client.name,
+            "client_id": client.id,
+            "priority": pending.priority,
+            "command": pending.command,
+            "outcome": answer.outcome,
+            "executed": executed,
+            "decision": answer.decision,
+            "submitted_at": pending.submitted_at,
+            "decided_at": answer.time,
+            "reason": answer.reason,
+            "clamped": pending.clamped,
+        },
+        _VERDICT_FIELDS.copy(),
     )
 
 
 class _Bound:
-    """A call into the robot that arms its deadline only once it waits.
+    """The rest of a call into the robot that waits, under a deadline.
 
-    Awaiting it enters the call at once, in the awaiting task's step (nothing, not
-    even a loop callback, comes before the robot's code runs); if the call
-    finishes without waiting, no timer is ever made.  If it waits, the deadline is
-    armed then, and the rest of the call is delegated as ``yield from`` would (the
-    expansion of PEP 380: values sent and exceptions thrown in by the task go to
-    the call).  When the deadline passes, the task is cancelled and ``fired`` says
-    it was this bound's doing (see :meth:`Server._bounded`)."""
+    :meth:`Server._bounded` enters the call itself, in the awaiting task's step
+    (nothing, not even a loop callback, comes before the robot's code runs); a call
+    that finishes without waiting never gets here and no timer is ever made.  One
+    that waits (``first`` is what it waits on) has its deadline armed now, and the
+    rest of it is delegated as ``yield from`` would (the expansion of PEP 380:
+    values sent and exceptions thrown in by the task go to the call).  When the
+    deadline passes, the task is cancelled and ``fired`` says it was this bound's
+    doing."""
 
-    __slots__ = ("call", "fired", "limit", "task", "timer")
+    __slots__ = ("fired", "first", "limit", "steps", "task", "timer")
 
-    def __init__(self, call: Awaitable[Any], task: asyncio.Task[Any], limit: float) -> None:
-        self.call = call
+    def __init__(
+        self, steps: Generator[Any, Any, Any], first: Any, task: asyncio.Task[Any], limit: float
+    ) -> None:
+        self.steps = steps
+        self.first = first
         self.task = task
         self.limit = limit
         self.timer: asyncio.TimerHandle | None = None
         self.fired = False
 
     def __await__(self) -> Generator[Any, Any, Any]:
-        steps = self.call.__await__()
-        try:
-            waiting_on = steps.send(None)  # the robot's code runs now
-        except StopIteration as done:
-            return done.value
+        steps, waiting_on, self.first = self.steps, self.first, None
         self.timer = asyncio.get_running_loop().call_later(self.limit, self._fire)
         while True:
             try:
@@ -417,11 +452,22 @@ class Server:
         cancellation goes on as itself.  The call is entered first and its timer
         armed only once it waits (:class:`_Bound`), so that an emergency stop
         reaches the robot with as little as possible before it."""
+        steps = call.__await__()
+        try:
+            waiting_on = steps.send(None)  # the robot's code runs now
+        except StopIteration as done:
+            result: T = done.value  # it did not wait: no timer was ever made
+            return result
+        except asyncio.CancelledError:
+            task = asyncio.current_task()
+            if task is not None and task.cancelling() == 0:
+                raise RobotError(f"robot.{what}() raised CancelledError of its own") from None
+            raise
         task = asyncio.current_task()
         assert task is not None
-        bound = _Bound(call, task, limit)
+        bound = _Bound(cast(Generator[Any, Any, Any], steps), waiting_on, task, limit)
         try:
-            result: T = await bound
+            result = await bound
         except asyncio.CancelledError:
             if bound.fired:
                 if task.uncancel() == 0:
@@ -452,12 +498,18 @@ class Server:
             self._arm_timer()
         if not core.outbox:
             return
-        executed: tuple[Pending | None, Submission | None] = (None, None)
+        log = logger.isEnabledFor(logging.INFO)
+        last: Pending | None = None  # the executed command of the answers, and its record
+        submission: Submission | None = None
         for out in core.drain():
             if type(out) is Answer:
-                if out.executed is not None and out.executed is not executed[0]:
-                    executed = (out.executed, _submission(out.executed))
-                self._deliver(out, executed[1] if out.executed is not None else None)
+                executed = out.executed
+                if executed is None:
+                    self._deliver(out, None, log)
+                else:
+                    if executed is not last:
+                        last, submission = executed, _submission(executed)
+                    self._deliver(out, submission, log)
             elif type(out) is DecisionData:
                 if self._subscriptions:
                     self._publish(self._decision_record(out))
@@ -487,33 +539,17 @@ class Server:
         self._arm_timer()
         self._flush()
 
-    def _deliver(self, answer: Answer, executed: Submission | None) -> None:
+    def _deliver(self, answer: Answer, executed: Submission | None, log: bool) -> None:
+        verdict = _verdict(answer, executed)
         pending = answer.pending
-        verdict = trusted(
-            Verdict,
-            {
-                "kind": "verdict",
-                "id": pending.id,
-                "client": pending.client.name,
-                "client_id": pending.client.id,
-                "priority": pending.priority,
-                "command": pending.command,
-                "outcome": answer.outcome,
-                "executed": executed,
-                "decision": answer.decision,
-                "submitted_at": pending.submitted_at,
-                "decided_at": answer.time,
-                "reason": answer.reason,
-                "clamped": pending.clamped,
-            },
-        )
         future = cast("asyncio.Future[Verdict] | None", pending.token)
         pending.token = None
         if future is not None and not future.done():
             future.set_result(verdict)
-        if logger.isEnabledFor(logging.INFO):
+        if log:
             logger.info(verdict.log_line())
-        self._publish(verdict)
+        if self._subscriptions:
+            self._publish(verdict)
 
     def _decision_record(self, data: DecisionData) -> Decision:
         if data.record is None:
