@@ -403,7 +403,7 @@ class _Open:
         self.time = time
         self.choice = choice
         self.executing = False
-        self.masked: list[Pending] = []  # rejected by a control hold, already answered
+        self.masked: list[Pending] | None = None  # rejected by a control hold, answered
 
 
 # ---------------------------------------------------------------------- the core
@@ -663,7 +663,8 @@ class Arbitration:
         self._next_decision_id += 1
         for pending, holder in masked:
             self._answer_held(pending, holder, now, decision.id)
-        decision.masked = [pending for pending, _ in masked]
+        if masked:
+            decision.masked = [pending for pending, _ in masked]
         for pending in choice.expired:
             self._answer(pending, Outcome.EXPIRED, now, decision.id, None, "older than its ttl")
         if choice.refused:

@@ -51,6 +51,7 @@ import contextlib
 import functools
 import logging
 import math
+import time
 from collections.abc import AsyncIterator, Awaitable, Callable, Generator
 from typing import Any, Literal, TypeVar, cast
 
@@ -358,7 +359,10 @@ class Server:
         if self._core.accepting or self._core.stopping:
             raise RuntimeError("a Server can be entered once")
         self._loop = asyncio.get_running_loop()
-        self._time = self._loop.time
+        # The loop's clock; asyncio's own is time.monotonic, called as it is (the
+        # hot path reads it once per submission and twice per decision).
+        plain = type(self._loop).time is asyncio.BaseEventLoop.time
+        self._time = time.monotonic if plain else self._loop.time
         # The first state is read before anything starts, so that a cancelled (or
         # timed-out) entry leaves nothing running behind it.
         with contextlib.suppress(Exception):
@@ -776,12 +780,12 @@ class Server:
         is stopping); any other error is logged and the arbiter carries on."""
         core = self._core
         try:
-            winner = core.decide(batch, self._loop.time())
+            winner = core.decide(batch, self._time())
             self._flush()
             if winner is not None:
                 outcome, reason = await self._execute(winner)
                 control = core.control
-                core.executed(outcome, reason, self._loop.time())
+                core.executed(outcome, reason, self._time())
                 if core.control is not control:
                     logger.info("Control: client %d (%s)", winner.client.id, winner.client.name)
                 if outcome is Outcome.ACCEPTED:
