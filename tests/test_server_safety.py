@@ -351,3 +351,22 @@ def test_a_trusted_verdict_is_the_validated_verdict(executed: bool) -> None:
     assert submission == winner and submission.model_dump_json() == winner.model_dump_json()
     with pytest.raises(AssertionError, match="exactly"):
         trusted(Verdict, {"id": 1})
+
+
+async def test_the_hot_paths_records_are_the_validated_records() -> None:
+    """The verdicts and submissions the server builds from literals (no validation
+    on the hot path) equal the validated records, field sets and JSON included."""
+    async with Server(RecordingRobot(), deadman=None) as server:
+        avoid = server.connect("avoid", priority=1, max_speed=0.2, clamp=True)
+        nav = server.connect("nav", priority=9)
+        won, lost = await asyncio.gather(
+            avoid.submit(Command.go_forward(0.5)), nav.submit(Command.go_forward(0.3))
+        )
+    for verdict in (won, lost):
+        validated = Verdict.model_validate(verdict.model_dump())
+        assert verdict == validated
+        assert verdict.model_dump_json() == validated.model_dump_json()
+        assert verdict.model_fields_set == set(Verdict.model_fields)
+        assert verdict.executed is not None
+        assert verdict.executed.model_fields_set == set(type(verdict.executed).model_fields)
+    assert won.clamped and not lost.clamped
