@@ -206,7 +206,7 @@ async def test_a_heartbeat_lock_engages_on_silence_and_releases_on_renewal() -> 
         assert await m.vel_cmd() == ("input1", twist(0.5))
         m.stop("lock")  # silence: the dead-man button let go
         silent = m.now()
-        await asyncio.sleep(0.5)
+        await asyncio.sleep(0.55)  # past the lapse, renewed last at most 0.1 s before
         assert lock_1.engaged
         assert await m.vel_cmd() is None
         m.beat(lock_1, rate=10)
