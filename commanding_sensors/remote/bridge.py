@@ -1,0 +1,624 @@
+"""The server on Zenoh: :class:`ServeBridge` exposes a running
+:class:`~commanding_sensors.server.Server` (and its sensor hub's frames) to clients
+in other processes and on other machines.
+
+::
+
+    async with Server(robot) as server, SensorHub(server) as hub, ServeBridge(server, hub=hub):
+        ...  # local clients run as ever; remote ones connect with RemoteServer
+
+What it guarantees
+------------------
+- **Presence.**  A remote client holds a liveliness token (``P/clients/NAME``);
+  the bridge connects a client only while its token is there, and disconnects it
+  the moment the token goes (closed, killed: at once; frozen or cut off: after
+  the lease).  Its pending commands are refused, as for any disconnect.
+- **Identity.**  Every request names its client; a request for a client that is
+  not connected through this bridge, or with a malformed payload, gets a
+  :class:`~.wire.Refusal` that says why.  Nothing a peer sends raises in the server.
+- **At most once.**  Each submission carries an id chosen by its client; a
+  submission seen again (a retry) gets the verdict of the first, never a second
+  execution.  The table of ids is bounded (``dedup_size``, oldest forgotten first).
+- **Losing the session stops the robot.**  If the bridge's Zenoh session ends
+  (closed under it, Zenoh's runtime gone) while the bridge runs, it triggers the
+  ``zenoh`` emergency exit and disconnects every remote client.  The exit stays
+  triggered: local clients cannot move the robot again until someone releases
+  ``server.emergency_exit("zenoh")``, because the remote side may be where the
+  operator and the emergency button are, and nobody there can see or stop it.
+- **Zenoh never blocks the loop.**  Zenoh's threads only parse payloads and queue
+  work on the loop; replies and publications are sent with congestion control
+  *drop* (a lost reply is a client's timeout and retry, never a stalled server);
+  opening and closing the session run in a thread, bounded in time.
+
+Decisions across the wire
+-------------------------
+Locally the hub holds the arbiter until every subscriber has reacted to a frame,
+so the commands reacting to one reading are decided together.  The bridge is one
+more subscriber of the hub: it publishes the frame, then waits (at most
+``react_timeout``) until every remote *reactor* (a client connected with
+``reactor=True``, as :class:`~.client.RemoteHub` connects them) has reacted, by a
+submission for that frame or a :class:`~.wire.Reacted`.  On a virtual-time loop
+(:mod:`commanding_sensors.clock`) the clock must not move while a remote reactor
+thinks, so there the bridge waits in the loop's own thread: a remote experiment
+runs in lockstep, as fast as its clients react, and as reproducibly.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+from collections import OrderedDict
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING
+
+import zenoh
+from pydantic import BaseModel
+
+from .. import clock
+from ..commands import Verdict
+from ..errors import CommandingSensorsError
+from ..robot import RobotError
+from ..server import Client, Notice, Server, ServerRecord
+from .session import (
+    DEFAULT_ENDPOINT,
+    ZenohSettings,
+    close_session,
+    open_session,
+    to_loop,
+    undeclare,
+)
+from .wire import (
+    ClientInfo,
+    Connect,
+    Connected,
+    Disconnect,
+    Done,
+    ExitReply,
+    FrameMessage,
+    Keys,
+    Reacted,
+    Refusal,
+    Release,
+    Request,
+    SetPriority,
+    Snapshot,
+    SnapshotReply,
+    Status,
+    Submit,
+    Trigger,
+    WireError,
+    Withdraw,
+    decode,
+    decode_request,
+    encode,
+)
+
+if TYPE_CHECKING:
+    from ..sensing import SensorHub
+
+__all__ = ["SESSION_EXIT", "ServeBridge"]
+
+logger = logging.getLogger("commanding_sensors.remote")
+
+SESSION_EXIT = "zenoh"
+"""The emergency exit the bridge triggers when it loses its Zenoh session."""
+
+_STATUS_EVENTS = frozenset(
+    {"connect", "disconnect", "priority", "control", "idle", "lock", "unlock", "emergency",
+     "release", "stop"}
+)  # fmt: skip
+_STATUS_EVERY = 0.1  # s of loop time: the most often a verdict republishes the status
+
+
+def _reply(query: zenoh.Query, key: str, message: BaseModel) -> None:
+    """Answer ``query`` and finish it (from any thread; never raises)."""
+    try:
+        query.reply(key, encode(message))
+    except zenoh.ZError as error:
+        logger.debug("a reply could not be sent: %s", error)
+    finally:
+        with contextlib.suppress(zenoh.ZError):
+            query.drop()
+
+
+class _Remote:
+    """A client connected through the bridge."""
+
+    __slots__ = ("client", "reactor")
+
+    def __init__(self, client: Client, reactor: bool) -> None:
+        self.client = client
+        self.reactor = reactor
+
+
+class _Entry:
+    """One submission as the dedup table keeps it: its verdict once known, and the
+    queries (the first and any retries) still waiting for it."""
+
+    __slots__ = ("future", "key", "queries", "verdict")
+
+    def __init__(self, key: str, future: asyncio.Future[Verdict], query: zenoh.Query) -> None:
+        self.key = key
+        self.future = future
+        self.queries = [query]
+        self.verdict: BaseModel | None = None
+        future.add_done_callback(self._answered)
+
+    def add(self, query: zenoh.Query) -> None:
+        if self.verdict is not None:
+            _reply(query, self.key, self.verdict)
+        else:
+            self.queries.append(query)
+
+    def _answered(self, future: asyncio.Future[Verdict]) -> None:
+        if future.cancelled():
+            self.verdict = Refusal(op="submit", reason="withdrawn: its client stopped waiting")
+        else:
+            self.verdict = future.result()
+        queries, self.queries = self.queries, []
+        for query in queries:
+            _reply(query, self.key, self.verdict)
+
+
+class _Reactions:
+    """Which remote reactors have yet to react to the frame just published.
+
+    Updated from Zenoh's threads (a reaction is noted after its submission was
+    queued on the loop, so the submission is pending before the hold is
+    released); waited for on the loop, or in the loop's thread on virtual time."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._seq = 0
+        self._waiting: set[str] = set()
+        self._done = threading.Event()
+        self._notify: Callable[[], None] | None = None
+
+    def expect(self, seq: int, names: Iterable[str], notify: Callable[[], None]) -> None:
+        with self._lock:
+            self._seq = seq
+            self._waiting = set(names)
+            self._done.clear()
+            self._notify = notify
+
+    def saw(self, name: str, seq: int | None) -> None:
+        with self._lock:
+            if seq != self._seq or name not in self._waiting:
+                return
+            self._waiting.discard(name)
+            if self._waiting:
+                return
+            self._done.set()
+            notify, self._notify = self._notify, None
+        if notify is not None:
+            notify()
+
+    def forget(self, name: str) -> None:
+        self.saw(name, self._seq)
+
+    def wait_in_thread(self, timeout: float) -> bool:
+        return self._done.wait(timeout)
+
+
+class ServeBridge:
+    """Exposes ``server`` on Zenoh under ``prefix`` (default
+    ``commanding_sensors/<robot_name>``); with ``hub``, its frames too.
+
+    ``settings`` default to listening on ``tcp/127.0.0.1:7447`` in peer mode, no
+    multicast, a 1 s lease.  ``react_timeout``: the longest wait (s) for remote
+    reactors after each frame; ``dedup_size``: submission ids remembered;
+    ``max_clients``: remote clients at most.  See the module's docstring for
+    what it guarantees.
+    """
+
+    def __init__(
+        self,
+        server: Server,
+        *,
+        hub: SensorHub | None = None,
+        prefix: str | None = None,
+        settings: ZenohSettings | None = None,
+        robot_name: str = "sim",
+        react_timeout: float = 0.05,
+        dedup_size: int = 4096,
+        max_clients: int = 64,
+    ) -> None:
+        self.server = server
+        self.hub = hub
+        self.robot_name = robot_name
+        self.keys = Keys(prefix if prefix is not None else f"commanding_sensors/{robot_name}")
+        self.settings = settings or ZenohSettings(listen=(DEFAULT_ENDPOINT,))
+        self.react_timeout = react_timeout
+        self.dedup_size = dedup_size
+        self.max_clients = max_clients
+        self.remote: dict[str, _Remote] = {}
+        """The remote clients connected now, by name."""
+        self.present: set[str] = set()
+        """The names whose liveliness token the bridge sees."""
+        self.lost = False
+        """True once the bridge lost its Zenoh session while running."""
+        self.refusals = 0
+        """Requests refused (unknown clients, malformed payloads, ...)."""
+        self._dedup: OrderedDict[tuple[str, str], _Entry] = OrderedDict()
+        self._reactions = _Reactions()
+        self._reacted = asyncio.Event()
+        self._session: zenoh.Session | None = None
+        self._entities: list[object] = []
+        self._closing = False
+        self._tasks: asyncio.TaskGroup | None = None
+        self._status_at = -1.0
+        self._listening = {"records": False, "frames": False, "status": False}
+
+    # ------------------------------------------------------------------ lifecycle
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise RuntimeError("the bridge is not running")
+        return self._session
+
+    @property
+    def endpoints(self) -> tuple[str, ...]:
+        """Where it listens."""
+        return self.settings.listen
+
+    async def __aenter__(self) -> ServeBridge:
+        self._loop = loop = asyncio.get_running_loop()
+        session = self._session = await open_session(self.settings)
+        keys = self.keys
+        try:
+            self._records_out = session.declare_publisher(
+                keys.records, congestion_control=zenoh.CongestionControl.DROP
+            )
+            self._status_out = session.declare_publisher(
+                keys.status, congestion_control=zenoh.CongestionControl.DROP
+            )
+            self._frames_out = session.declare_publisher(
+                keys.frames, congestion_control=zenoh.CongestionControl.DROP, express=True
+            )
+            self._entities += [self._records_out, self._status_out, self._frames_out]
+            for what, publisher in (
+                ("records", self._records_out),
+                ("status", self._status_out),
+                ("frames", self._frames_out),
+            ):
+                self._entities.append(publisher.declare_matching_listener(self._matching(what)))
+            self._entities.append(
+                session.declare_queryable(
+                    keys.rpc, zenoh.handlers.Callback(self._on_query, indirect=False)
+                )
+            )
+            self._entities.append(
+                session.declare_subscriber(
+                    keys.reacted, zenoh.handlers.Callback(self._on_reacted, indirect=False)
+                )
+            )
+            self._entities.append(
+                session.liveliness().declare_subscriber(
+                    keys.clients,
+                    zenoh.handlers.Callback(
+                        self._on_presence,
+                        lambda: to_loop(loop, self._session_ended)(None),
+                        indirect=False,
+                    ),
+                    history=True,
+                )
+            )
+            self._entities.append(session.liveliness().declare_token(keys.server))
+            self._tasks = await asyncio.TaskGroup().__aenter__()
+            self._records = self.server.subscribe()
+            self._tasks.create_task(self._pump_records(), name="zenoh-records")
+            if self.hub is not None:
+                self._readings = self.hub.subscribe("zenoh bridge")
+                self._tasks.create_task(self._pump_frames(), name="zenoh-frames")
+        except BaseException:
+            self._closing = True
+            undeclare(*reversed(self._entities))
+            await close_session(session)
+            raise
+        logger.info("serving %s on Zenoh at %s", keys.prefix, ", ".join(self.endpoints))
+        self.publish_status()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self._closing = True
+        for name in list(self.remote):
+            self._disconnect(name, "the bridge is closing")
+        self._records.close()
+        if self.hub is not None:
+            self._readings.close()
+        try:
+            if self._tasks is not None:
+                await self._tasks.__aexit__(None, None, None)
+        finally:
+            undeclare(*reversed(self._entities))
+            self._entities.clear()
+            if self._session is not None:
+                await close_session(self._session)
+
+    def _matching(self, what: str) -> zenoh.handlers.Callback[zenoh.MatchingStatus]:
+        def changed(status: zenoh.MatchingStatus) -> None:
+            self._listening[what] = status.matching
+
+        return zenoh.handlers.Callback(changed, indirect=False)
+
+    def _session_ended(self, _: object) -> None:
+        """The liveliness subscriber was dropped: the session has ended."""
+        if self._closing:
+            return
+        self.lost = True
+        logger.critical("the Zenoh session ended while serving; stopping the robot")
+        for name in list(self.remote):
+            self._disconnect(name, "the server lost its Zenoh session")
+        exit = self.server.emergency_exit(SESSION_EXIT)
+        if self._tasks is not None:
+            self._tasks.create_task(self._trigger(exit.name, "the server lost its Zenoh session"))
+
+    # ------------------------------------------------------------------ Zenoh's threads
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        """A request (on a Zenoh thread): parse it here, carry it out on the loop."""
+        try:
+            payload = query.payload
+            request = decode_request(payload.to_bytes() if payload is not None else None)
+        except WireError as error:
+            self.refusals += 1
+            _reply(query, self.keys.rpc, Refusal(op="?", reason=str(error)))
+            return
+        except Exception:  # never into Zenoh's thread
+            logger.exception("a request could not be read")
+            _reply(query, self.keys.rpc, Refusal(op="?", reason="the request could not be read"))
+            return
+        try:
+            self._loop.call_soon_threadsafe(self._handle, request, query)
+        except RuntimeError:  # the loop has closed
+            _reply(query, self.keys.rpc, Refusal(op=request.op, reason="the server has stopped"))
+            return
+        if isinstance(request, Submit) and request.frame is not None:
+            self._reactions.saw(request.client, request.frame)
+
+    def _on_reacted(self, sample: zenoh.Sample) -> None:
+        try:
+            reacted = decode(Reacted, sample.payload.to_bytes(), "reacted")
+        except WireError as error:
+            logger.debug("%s", error)
+            return
+        self._reactions.saw(reacted.client, reacted.frame)
+
+    def _on_presence(self, sample: zenoh.Sample) -> None:
+        name = self.keys.client_of(str(sample.key_expr))
+        if name is not None:
+            there = sample.kind is zenoh.SampleKind.PUT
+            with contextlib.suppress(RuntimeError):
+                self._loop.call_soon_threadsafe(self._presence, name, there)
+            if not there:
+                self._reactions.forget(name)
+
+    # ------------------------------------------------------------------ the loop
+
+    def _presence(self, name: str, there: bool) -> None:
+        if there:
+            self.present.add(name)
+            return
+        self.present.discard(name)
+        if name in self.remote:
+            logger.warning("remote client %s: its presence ended; disconnecting it", name)
+            self._disconnect(name, "its presence ended")
+
+    def _disconnect(self, name: str, why: str) -> None:
+        remote = self.remote.pop(name, None)
+        if remote is not None:
+            logger.info("remote client %s disconnected: %s", name, why)
+            remote.client.disconnect()
+            self._reactions.forget(name)
+
+    def _refuse(self, query: zenoh.Query, op: str, reason: str) -> None:
+        self.refusals += 1
+        _reply(query, self.keys.rpc, Refusal(op=op, reason=reason))
+
+    def _handle(self, request: Request, query: zenoh.Query) -> None:
+        """Carry out one request; whatever goes wrong is a refusal, never a raise."""
+        try:
+            if self._closing or not self.server.running:
+                self._refuse(query, request.op, "the server is not running")
+            elif isinstance(request, Submit):
+                self._submit(request, query)
+            elif isinstance(request, Connect):
+                assert self._tasks is not None
+                self._tasks.create_task(self._connect(request, query))
+            elif isinstance(request, Trigger):
+                assert self._tasks is not None
+                self._tasks.create_task(self._trigger(request.exit, request.reason, query))
+            else:
+                _reply(query, self.keys.rpc, self._answer(request))
+        except (CommandingSensorsError, ValueError, TypeError, KeyError) as error:
+            self._refuse(query, request.op, str(error))
+        except Exception as error:
+            logger.exception("a %s request failed", request.op)
+            self._refuse(query, request.op, f"the server failed: {error!r}")
+
+    def _unknown(self, name: str) -> str | None:
+        """Why ``name`` may not act, or ``None`` if it may."""
+        if name not in self.remote:
+            return (
+                f"unknown client {name!r}: not connected through this server's Zenoh bridge "
+                "(connect first, holding its liveliness token)"
+            )
+        if name not in self.present:
+            return f"client {name!r} holds no liveliness token"
+        return None
+
+    def _submit(self, request: Submit, query: zenoh.Query) -> None:
+        key = (request.client, request.submission)
+        entry = self._dedup.get(key)
+        if entry is not None:  # a retry: the first one's verdict, never a second run
+            entry.add(query)
+            return
+        why = self._unknown(request.client)
+        if why is not None:
+            self._refuse(query, "submit", why)
+            return
+        client = self.remote[request.client].client
+        future = client.submit_nowait(request.command, priority=request.priority)
+        self._dedup[key] = _Entry(self.keys.rpc, future, query)
+        while len(self._dedup) > self.dedup_size:
+            self._dedup.popitem(last=False)
+
+    def _answer(self, request: Request) -> BaseModel:
+        """The reply to a request carried out at once."""
+        server = self.server
+        if isinstance(request, Snapshot):
+            return SnapshotReply(status=self.status(), history=server.history)
+        if isinstance(request, Release):
+            exit = server.emergency_exit(request.exit)
+            exit.release()
+            return ExitReply(exit=exit.name, triggered=exit.triggered, count=exit.count)
+        assert isinstance(request, Withdraw | SetPriority | Disconnect)
+        why = self._unknown(request.client)
+        if why is not None and not (
+            isinstance(request, Disconnect) and request.client in self.remote
+        ):
+            return Refusal(op=request.op, reason=why)
+        if isinstance(request, Withdraw):
+            entry = self._dedup.get((request.client, request.submission))
+            if entry is not None and not entry.future.done():
+                entry.future.cancel()  # the server withdraws it if not yet decided
+            return Done(op="withdraw")
+        if isinstance(request, SetPriority):
+            server.set_priority(request.client, request.priority)
+            return Done(op="priority", detail=str(request.priority))
+        self._disconnect(request.client, "it asked to")
+        return Done(op="disconnect")
+
+    async def _connect(self, request: Connect, query: zenoh.Query) -> None:
+        name = request.client
+        try:
+            if name not in self.present and not await self._confirm_presence(name):
+                token = self.keys.client(name)
+                why = f"client {name!r} holds no liveliness token ({token}): declare it first"
+                self._refuse(query, "connect", why)
+                return
+            if len(self.remote) >= self.max_clients:
+                self._refuse(query, "connect", f"too many remote clients ({self.max_clients})")
+                return
+            client = self.server.connect(name, request.priority)
+        except (CommandingSensorsError, ValueError) as error:
+            self._refuse(query, "connect", str(error))
+            return
+        self.present.add(name)
+        self.remote[name] = _Remote(client, request.reactor)
+        logger.info("remote client %s: client %d (priority %d)", name, client.id, client.priority)
+        _reply(query, self.keys.rpc, Connected(client=name, client_id=client.id,
+                                               priority=client.priority))  # fmt: skip
+
+    async def _confirm_presence(self, name: str) -> bool:
+        """Ask Zenoh whether ``name``'s token exists (its announcement may still be
+        on its way when the connect request arrives)."""
+        found: asyncio.Future[bool] = self._loop.create_future()
+
+        def settle(value: bool) -> None:
+            if not found.done():
+                found.set_result(value)
+
+        queued = to_loop(self._loop, settle)
+
+        def replied(reply: zenoh.Reply) -> None:
+            queued(reply.ok is not None)
+
+        self.session.liveliness().get(
+            self.keys.client(name),
+            zenoh.handlers.Callback(replied, lambda: queued(False), indirect=False),
+            timeout=self.settings.lease,
+        )
+        return await found
+
+    async def _trigger(self, name: str, reason: str, query: zenoh.Query | None = None) -> None:
+        exit = self.server.emergency_exit(name)
+        stopped = True
+        try:
+            await exit.trigger(reason or "a remote emergency exit")
+        except RobotError:
+            stopped = False
+        except (CommandingSensorsError, ValueError) as error:
+            if query is not None:
+                self._refuse(query, "trigger", str(error))
+            return
+        if query is not None:
+            _reply(query, self.keys.rpc, ExitReply(exit=exit.name, triggered=exit.triggered,
+                   count=exit.count, stopped=stopped, reason=exit.reason))  # fmt: skip
+
+    # ------------------------------------------------------------------ publishing
+
+    def status(self) -> Status:
+        server = self.server
+        return Status(
+            time=self._loop.time(),
+            robot=self.robot_name,
+            state=server.state,
+            control=server.control,
+            emergency=server.emergency,
+            lock=server.lock_priority,
+            decisions=server.decision_count,
+            pending=server.pending_count,
+            clients=tuple(
+                ClientInfo(
+                    name=c.name,
+                    id=c.id,
+                    priority=c.priority,
+                    accepted=c.accepted,
+                    rejected=c.rejected,
+                    remote=c.name in self.remote,
+                )
+                for c in server.clients
+            ),
+        )
+
+    def publish_status(self) -> None:
+        self._status_at = self._loop.time()
+        if self._listening["status"]:
+            self._put(self._status_out, encode(self.status()))
+
+    @staticmethod
+    def _put(publisher: zenoh.Publisher, payload: bytes) -> None:
+        try:
+            publisher.put(payload)
+        except zenoh.ZError as error:
+            logger.debug("a publication was not sent: %s", error)
+
+    async def _pump_records(self) -> None:
+        """Every verdict, decision and notice out on ``P/records``; the status after
+        each change of who is connected or in control (and at most every 0.1 s
+        after verdicts)."""
+        record: ServerRecord
+        async for record in self._records:
+            if self._listening["records"]:
+                self._put(self._records_out, encode(record))
+            if (
+                isinstance(record, Notice) and record.event in _STATUS_EVENTS
+            ) or self._loop.time() - self._status_at >= _STATUS_EVERY:
+                self.publish_status()
+
+    async def _pump_frames(self) -> None:
+        """Each frame of the hub out on ``P/frames``; then wait for the remote
+        reactors' reactions (see the module's docstring)."""
+        virtual = clock.is_virtual(self._loop)
+        notify = to_loop(self._loop, lambda _: self._reacted.set())
+        async for frame in self._readings:
+            if self._listening["frames"]:
+                self._put(self._frames_out, encode(FrameMessage.of(frame)))
+            self.publish_status()
+            reactors = [name for name, remote in self.remote.items() if remote.reactor]
+            if not reactors:
+                continue
+            self._reacted.clear()
+            self._reactions.expect(frame.seq, reactors, lambda: notify(None))
+            if virtual:
+                # The clock stands still while remote reactors think (lockstep).
+                self._reactions.wait_in_thread(self.react_timeout)
+                await asyncio.sleep(0)  # their submissions, queued meanwhile, go first
+            else:
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(self.react_timeout):
+                        await self._reacted.wait()

@@ -1,0 +1,710 @@
+"""The client side: :class:`RemoteServer` reaches a server exposed by
+:class:`~.bridge.ServeBridge` from another process, and :class:`RemoteHub` runs the
+paper's clients (any :class:`~commanding_sensors.frames.Reactor`) on the frames it
+publishes.
+
+::
+
+    async with RemoteServer("commanding_sensors/sim") as remote:
+        teleop = await remote.connect("teleop", priority=3)
+        verdict = await teleop.submit(Command.go_forward(0.2))   # the same Verdict
+        print(remote.control, remote.state)
+        await remote.emergency_exit("panel").trigger("red button")
+
+    async with RemoteServer(...) as remote, RemoteHub(remote) as hub:
+        await hub.attach(CollisionAvoidance())                  # unchanged
+        await hub.attach(Navigator())
+
+What differs from a local :class:`~commanding_sensors.server.Client`: connecting,
+changing a priority and triggering an exit are awaited (they cross the network);
+``state``, ``control``, ``history`` and the counts are the last the server
+published; a request that gets no answer within ``timeout`` is sent again
+(``retries`` times, with the same submission id, so it is still executed at most
+once) and then raises :class:`~.session.RemoteError`.  A request the server
+refuses raises :class:`RemoteRefused` with its reason.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import functools
+import itertools
+import logging
+import secrets
+from collections import deque
+from collections.abc import Callable
+from typing import TypeVar, cast
+
+import zenoh
+from pydantic import BaseModel
+
+from ..commands import Command, Verdict
+from ..errors import CommandingSensorsError
+from ..frames import Frame, Reactor, Status, notify_attached, notify_detached, status_of
+from ..robot import RobotState
+from ..server import ClientDisconnected, Control, Decision, Notice, ServerRecord
+from . import wire
+from .session import (
+    DEFAULT_ENDPOINT,
+    RemoteError,
+    ZenohSettings,
+    close_session,
+    open_session,
+    to_loop,
+    undeclare,
+)
+from .wire import (
+    Connect,
+    Connected,
+    Disconnect,
+    Done,
+    ExitReply,
+    FrameMessage,
+    Keys,
+    Reacted,
+    Refusal,
+    Release,
+    Reply,
+    SetPriority,
+    Snapshot,
+    SnapshotReply,
+    Submit,
+    Trigger,
+    WireError,
+    Withdraw,
+    decode,
+    decode_record,
+    decode_reply,
+    encode,
+)
+
+__all__ = [
+    "RemoteAttached",
+    "RemoteClient",
+    "RemoteExit",
+    "RemoteHub",
+    "RemoteRefused",
+    "RemoteServer",
+    "RemoteSubscription",
+]
+
+logger = logging.getLogger("commanding_sensors.remote")
+
+
+class RemoteRefused(CommandingSensorsError, RuntimeError):
+    """The server refused a request; the message is its reason."""
+
+
+Answer = Reply | Exception | None
+"""What a request comes to: its reply, an exception (an error reply, a bad
+payload), or ``None`` (no reply within the timeout)."""
+
+T = TypeVar("T")
+
+
+def _settle(future: asyncio.Future[Answer], answer: Answer) -> None:
+    if not future.done():
+        future.set_result(answer)
+
+
+def _expect(reply: Reply, kind: type[BaseModel]) -> BaseModel:
+    if isinstance(reply, Refusal):
+        raise RemoteRefused(f"{reply.op}: {reply.reason}")
+    if not isinstance(reply, kind):
+        raise RemoteError(f"expected a {kind.__name__} reply, got {reply!r}")
+    return reply
+
+
+class RemoteSubscription:
+    """An async iterator over the server's records, as they arrive on ``P/records``
+    (bounded as a local subscription is: the oldest are dropped and counted in
+    ``dropped``).  It ends when closed or when the remote server is left."""
+
+    def __init__(self, remote: RemoteServer, size: int) -> None:
+        self._remote = remote
+        self._queue: deque[ServerRecord | None] = deque()
+        self._size = size
+        self._ready = asyncio.Event()
+        self.dropped = 0
+        self.closed = False
+
+    def push(self, record: ServerRecord | None) -> None:
+        if len(self._queue) >= self._size:
+            self._queue.popleft()
+            self.dropped += 1
+        self._queue.append(record)
+        self._ready.set()
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._remote._subscriptions.pop(self, None)
+            self.push(None)
+
+    def __aiter__(self) -> RemoteSubscription:
+        return self
+
+    async def __anext__(self) -> ServerRecord:
+        while not self._queue:
+            self._ready.clear()
+            await self._ready.wait()
+        record = self._queue.popleft()
+        if record is None:
+            self.closed = True
+            raise StopAsyncIteration
+        return record
+
+
+class _Submission:
+    """One submission on its way: sent, sent again if unanswered, its verdict or
+    its refusal into ``future``."""
+
+    __slots__ = ("attempts", "client", "future", "request")
+
+    def __init__(self, client: RemoteClient, request: Submit) -> None:
+        self.client = client
+        self.request = request
+        self.future: asyncio.Future[Verdict] = client.remote._loop.create_future()
+        self.future.add_done_callback(self._given_up)
+        self.attempts = 0
+        self._send()
+
+    def _send(self) -> None:
+        self.attempts += 1
+        self.client.remote._send(self.request, self._replied)
+
+    def _replied(self, reply: Answer) -> None:
+        future = self.future
+        if future.done():
+            return
+        if reply is None and self.attempts <= self.client.remote.retries:
+            self._send()  # the same id: the server runs it at most once
+        elif reply is None:
+            future.set_exception(
+                RemoteError(
+                    f"{self.request.command}: no verdict within {self.client.remote.timeout:g} s "
+                    f"({self.attempts} attempts)"
+                )
+            )
+        elif isinstance(reply, Exception):
+            future.set_exception(reply)
+        elif isinstance(reply, Verdict):
+            future.set_result(reply)
+        elif isinstance(reply, Refusal):
+            future.set_exception(RemoteRefused(f"submit: {reply.reason}"))
+        else:
+            future.set_exception(RemoteError(f"expected a verdict, got {reply!r}"))
+
+    def _given_up(self, future: asyncio.Future[Verdict]) -> None:
+        if future.cancelled():  # withdraw it at the server, if it is not decided yet
+            request = self.request
+            withdraw = Withdraw(client=request.client, submission=request.submission)
+            self.client.remote._send(withdraw, lambda reply: None)
+
+
+class RemoteClient:
+    """A connection to a remote server (from :meth:`RemoteServer.connect`): the
+    interface of a local :class:`~commanding_sensors.server.Client`."""
+
+    def __init__(
+        self, remote: RemoteServer, name: str, id: int, priority: int, token: zenoh.LivelinessToken
+    ) -> None:
+        self.remote = remote
+        self.name = name
+        self.id = id
+        self._priority = priority
+        self._token: zenoh.LivelinessToken | None = token
+        self._ids = itertools.count(1)
+        self._tag = secrets.token_hex(4)  # submission ids unique across reconnections
+        self.connected = True
+        self.accepted = 0
+        self.rejected = 0
+
+    @property
+    def priority(self) -> int:
+        """Its default priority (change it with :meth:`set_priority`)."""
+        return self._priority
+
+    def __repr__(self) -> str:
+        return f"RemoteClient({self.name!r}, id={self.id}, priority={self.priority})"
+
+    def submit_nowait(
+        self, command: Command, *, priority: int | None = None, frame: int | None = None
+    ) -> asyncio.Future[Verdict]:
+        """Submit ``command`` and return at once a future of its verdict.
+        Cancelling the future before its decision withdraws the command.
+        ``frame``: the sequence number of the frame it reacts to (a reactor's)."""
+        if not isinstance(command, Command):
+            raise TypeError(f"command: expected a Command, got {command!r}")
+        if not self.connected:
+            raise ClientDisconnected(f"client {self.name!r} is disconnected")
+        request = Submit(
+            client=self.name,
+            submission=f"{self._tag}-{next(self._ids)}",
+            command=command,
+            priority=priority,
+            frame=frame,
+        )
+        return _Submission(self, request).future
+
+    async def submit(self, command: Command, *, priority: int | None = None) -> Verdict:
+        """Submit ``command`` and wait for its verdict (cancelled before its
+        decision, the command is withdrawn)."""
+        return await self.submit_nowait(command, priority=priority)
+
+    def reacted(self, frame: int) -> None:
+        """Tell the server this client has no command for frame ``frame`` (so it
+        need not wait for one before deciding)."""
+        if self.connected:
+            self.remote._publish_reacted(Reacted(client=self.name, frame=frame))
+
+    async def set_priority(self, priority: int) -> None:
+        """Change its default priority at the server."""
+        await self.remote.set_priority(self.name, priority)
+
+    def disconnect(self) -> None:
+        """Leave the server: its liveliness token goes, and the server disconnects
+        it at once (its pending commands are refused)."""
+        self.connected = False
+        token, self._token = self._token, None
+        if token is not None:
+            undeclare(token)
+        self.remote._clients.pop(self.name, None)
+
+    @property
+    def state(self) -> RobotState | None:
+        return self.remote.state
+
+    @property
+    def history(self) -> tuple[Decision, ...]:
+        return self.remote.history
+
+
+class RemoteExit:
+    """A remote server's emergency exit (from :meth:`RemoteServer.emergency_exit`)."""
+
+    def __init__(self, remote: RemoteServer, name: str) -> None:
+        self.remote = remote
+        self.name = name
+        self.triggered = False
+        self.count = 0
+        self.reason = ""
+
+    async def trigger(self, reason: str = "") -> None:
+        """Stop the robot now (the server stops it before it answers); raises
+        :class:`RemoteRefused` if the robot did not take the stop."""
+        reply = await self.remote._request(Trigger(exit=self.name, reason=reason))
+        self._note(cast(ExitReply, _expect(reply, ExitReply)))
+
+    async def release(self) -> None:
+        reply = await self.remote._request(Release(exit=self.name))
+        self._note(cast(ExitReply, _expect(reply, ExitReply)))
+
+    def _note(self, reply: ExitReply) -> None:
+        self.triggered, self.count, self.reason = reply.triggered, reply.count, reply.reason
+        if not reply.stopped:
+            raise RemoteRefused(f"emergency exit {self.name!r}: the robot did not take the stop")
+
+
+class RemoteServer:
+    """A server reached over Zenoh.  ``async with RemoteServer(prefix) as remote:``
+
+    ``settings`` default to peer mode connecting to ``tcp/127.0.0.1:7447``, no
+    multicast, a 1 s lease.  ``timeout``: seconds a request waits for its reply
+    (a submission: for its verdict); ``retries``: how many times an unanswered
+    request is sent again.  Entering fails with :class:`~.session.RemoteError` if
+    no server answers under ``prefix``.
+    """
+
+    def __init__(
+        self,
+        prefix: str = "commanding_sensors/sim",
+        *,
+        settings: ZenohSettings | None = None,
+        timeout: float = 5.0,
+        retries: int = 1,
+        history_size: int = 1000,
+        subscriber_queue: int = 10_000,
+    ) -> None:
+        self.keys = Keys(prefix)
+        self.settings = settings or ZenohSettings(connect=(DEFAULT_ENDPOINT,))
+        self.timeout = timeout
+        self.retries = retries
+        self.subscriber_queue = subscriber_queue
+        self._history: deque[Decision] = deque(maxlen=history_size)
+        self._status: wire.Status | None = None
+        self._clients: dict[str, RemoteClient] = {}
+        self._exits: dict[str, RemoteExit] = {}
+        self._subscriptions: dict[RemoteSubscription, None] = {}
+        self._entities: list[object] = []
+        self._session: zenoh.Session | None = None
+        self.server_present = False
+        """Whether the server's liveliness token is seen (it goes when the server
+        process ends or is cut off)."""
+
+    # ------------------------------------------------------------------ lifecycle
+
+    async def __aenter__(self) -> RemoteServer:
+        self._loop = loop = asyncio.get_running_loop()
+        session = self._session = await open_session(self.settings)
+        keys = self.keys
+        try:
+            self._reacted_out = session.declare_publisher(
+                keys.reacted, congestion_control=zenoh.CongestionControl.DROP, express=True
+            )
+            self._entities.append(self._reacted_out)
+            records = self._in_thread(decode_record, self._record)
+            self._entities.append(session.declare_subscriber(keys.records, records))
+            self._entities.append(
+                session.declare_subscriber(
+                    keys.status,
+                    self._in_thread(lambda b: decode(wire.Status, b, "status"), self._note_status),
+                )
+            )
+            presence = to_loop(loop, self._server_presence)
+
+            def server_token(sample: zenoh.Sample) -> None:
+                presence(sample.kind is zenoh.SampleKind.PUT)
+
+            self._entities.append(
+                session.liveliness().declare_subscriber(
+                    keys.server, zenoh.handlers.Callback(server_token, indirect=False), history=True
+                )
+            )
+            snapshot = await self._request(Snapshot())
+        except BaseException:
+            undeclare(*reversed(self._entities))
+            await close_session(session)
+            raise
+        if isinstance(snapshot, SnapshotReply):
+            self._history.extend(snapshot.history)
+            self._note_status(snapshot.status)
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        for client in list(self._clients.values()):
+            client.disconnect()
+        for subscription in list(self._subscriptions):
+            subscription.close()
+        undeclare(*reversed(self._entities))
+        self._entities.clear()
+        if self._session is not None:
+            await close_session(self._session)
+            self._session = None
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise RemoteError("the remote server is not entered")
+        return self._session
+
+    def _in_thread(
+        self, parse: Callable[[bytes], T], deliver: Callable[[T], object]
+    ) -> zenoh.handlers.Callback[zenoh.Sample]:
+        """A subscriber's callback: parse on Zenoh's thread, deliver on the loop."""
+        queued = to_loop(self._loop, deliver)
+
+        def received(sample: zenoh.Sample) -> None:
+            try:
+                queued(parse(sample.payload.to_bytes()))
+            except WireError as error:
+                logger.debug("%s", error)
+
+        return zenoh.handlers.Callback(received, indirect=False)
+
+    # ------------------------------------------------------------------ requests
+
+    def _send(self, message: BaseModel, then: Callable[[Answer], object]) -> None:
+        """Send a request; ``then(reply)`` on the loop, with ``None`` if no reply
+        came within ``timeout`` (an error reply or a bad payload: the exception)."""
+        answered = to_loop(self._loop, then)
+        replied = False
+
+        def on_reply(reply: zenoh.Reply) -> None:
+            nonlocal replied
+            replied = True
+            ok = reply.ok
+            result: Answer
+            if ok is None:
+                err = reply.err
+                result = RemoteError(err.payload.to_string() if err is not None else "an error")
+            else:
+                try:
+                    result = decode_reply(ok.payload.to_bytes())
+                except WireError as error:
+                    result = error
+            answered(result)
+
+        def on_done() -> None:
+            if not replied:
+                answered(None)
+
+        try:
+            self.session.get(
+                self.keys.rpc,
+                zenoh.handlers.Callback(on_reply, on_done, indirect=False),
+                payload=encode(message),
+                timeout=self.timeout,
+                congestion_control=zenoh.CongestionControl.DROP,
+                express=True,
+            )
+        except zenoh.ZError as error:
+            answered(RemoteError(f"the request could not be sent: {error}"))
+
+    async def _request(self, message: BaseModel) -> Reply:
+        """Send ``message`` and await its reply (sent again ``retries`` times)."""
+        for _ in range(self.retries + 1):
+            future: asyncio.Future[Answer] = self._loop.create_future()
+            self._send(message, functools.partial(_settle, future))
+            reply = await future
+            if isinstance(reply, Exception):
+                raise reply
+            if reply is not None:
+                return reply
+        raise RemoteError(
+            f"no server answered {self.keys.rpc} within {self.timeout:g} s "
+            f"({self.retries + 1} attempts)"
+        )
+
+    def _publish_reacted(self, reacted: Reacted) -> None:
+        with contextlib.suppress(zenoh.ZError):
+            self._reacted_out.put(encode(reacted))
+
+    # ------------------------------------------------------------------ what arrives
+
+    def _record(self, record: ServerRecord) -> None:
+        if isinstance(record, Decision):
+            self._history.append(record)
+        elif isinstance(record, Notice) and record.event == "disconnect" and record.client:
+            client = self._clients.get(record.client)
+            if client is not None:
+                client.disconnect()
+        for subscription in self._subscriptions:
+            subscription.push(record)
+
+    def _note_status(self, status: wire.Status) -> None:
+        self._status = status
+        for info in status.clients:
+            client = self._clients.get(info.name)
+            if client is not None:
+                client._priority = info.priority
+                client.accepted, client.rejected = info.accepted, info.rejected
+
+    def _server_presence(self, there: bool) -> None:
+        self.server_present = there
+        if not there and self._clients:
+            logger.warning("the server's presence ended; its remote clients are disconnected")
+            for client in list(self._clients.values()):
+                client.disconnect()
+
+    # ------------------------------------------------------------------ the interface
+
+    async def connect(self, name: str, priority: int = 5, *, reactor: bool = False) -> RemoteClient:
+        """Connect a client under a unique ``name``: declare its liveliness token,
+        then ask the server.  :class:`RemoteRefused` says why the server would not
+        (a name taken, a bad priority, no presence seen)."""
+        request = Connect(client=name, priority=priority, reactor=reactor)
+        token = self.session.liveliness().declare_token(self.keys.client(request.client))
+        try:
+            reply = await self._request(request)
+            connected = cast(Connected, _expect(reply, Connected))
+        except BaseException:
+            undeclare(token)
+            raise
+        client = RemoteClient(self, connected.client, connected.client_id, connected.priority,
+                              token)  # fmt: skip
+        self._clients[client.name] = client
+        return client
+
+    async def set_priority(self, name: str, priority: int) -> None:
+        """Change a client's default priority at the server."""
+        reply = await self._request(SetPriority(client=name, priority=priority))
+        _expect(reply, Done)
+        client = self._clients.get(name)
+        if client is not None:
+            client._priority = priority
+
+    async def disconnect(self, name: str) -> None:
+        """Ask the server to disconnect ``name`` (one of this process's clients)."""
+        client = self._clients.get(name)
+        reply = await self._request(Disconnect(client=name))
+        _expect(reply, Done)
+        if client is not None:
+            client.disconnect()
+
+    def emergency_exit(self, name: str) -> RemoteExit:
+        """The remote server's emergency exit called ``name``."""
+        if name not in self._exits:
+            self._exits[name] = RemoteExit(self, name)
+        return self._exits[name]
+
+    def subscribe(self) -> RemoteSubscription:
+        """Every verdict, decision and notice the server publishes from now on."""
+        subscription = RemoteSubscription(self, self.subscriber_queue)
+        self._subscriptions[subscription] = None
+        return subscription
+
+    async def snapshot(self) -> SnapshotReply:
+        """The server's status and history now (also kept as ``status``, ``history``)."""
+        reply = cast(SnapshotReply, _expect(await self._request(Snapshot()), SnapshotReply))
+        self._history.clear()
+        self._history.extend(reply.history)
+        self._note_status(reply.status)
+        return reply
+
+    @property
+    def status(self) -> wire.Status | None:
+        """The last status the server published."""
+        return self._status
+
+    @property
+    def state(self) -> RobotState | None:
+        return self._status.state if self._status is not None else None
+
+    @property
+    def control(self) -> Control | None:
+        return self._status.control if self._status is not None else None
+
+    @property
+    def history(self) -> tuple[Decision, ...]:
+        return tuple(self._history)
+
+    @property
+    def clients(self) -> tuple[RemoteClient, ...]:
+        """This process's clients that are connected."""
+        return tuple(self._clients.values())
+
+
+# ---------------------------------------------------------------------- the hub
+
+
+class RemoteAttached:
+    """A reactor running on a remote server's frames (from :meth:`RemoteHub.attach`)."""
+
+    def __init__(self, hub: RemoteHub, reactor: Reactor, client: RemoteClient) -> None:
+        self._hub = hub
+        self.reactor = reactor
+        self.client = client
+        self.detached = False
+
+    @property
+    def status(self) -> Status:
+        return status_of(self.reactor)
+
+    def detach(self) -> None:
+        """Stop reacting and leave the server (``on_detach`` is called once)."""
+        if self.detached:
+            return
+        self.detached = True
+        self.client.disconnect()
+        self._hub._attached.pop(self, None)
+        try:
+            notify_detached(self.reactor)
+        except Exception:
+            logger.exception("%s: on_detach raised; it is detached all the same", self.reactor.name)
+
+
+def _retrieved(future: asyncio.Future[Verdict]) -> None:
+    """A reactor does not wait for its verdicts: a failed one is only logged."""
+    if not future.cancelled() and future.exception() is not None:
+        logger.debug("a reactor's submission failed: %s", future.exception())
+
+
+class RemoteHub:
+    """The sensing task's counterpart in a remote process: it receives the frames
+    the server publishes and runs reactors on them as
+    :class:`~commanding_sensors.sensing.SensorHub` does, each as its own remote
+    client.  A reactor that falls behind gets the newest frame (``skipped``
+    counts the others), as locally."""
+
+    def __init__(self, remote: RemoteServer) -> None:
+        self.remote = remote
+        self._attached: dict[RemoteAttached, None] = {}
+        self._latest: Frame | None = None
+        self._new = asyncio.Event()
+        self._task: asyncio.Task[None] | None = None
+        self._subscriber: object = None
+        self.frames = 0
+        self.skipped = 0
+
+    async def __aenter__(self) -> RemoteHub:
+        loop = asyncio.get_running_loop()
+        deliver = to_loop(loop, self._deliver)
+
+        def received(sample: zenoh.Sample) -> None:
+            try:
+                deliver(decode(FrameMessage, sample.payload.to_bytes(), "frame").frame())
+            except WireError as error:
+                logger.debug("%s", error)
+
+        self._subscriber = self.remote.session.declare_subscriber(
+            self.remote.keys.frames, zenoh.handlers.Callback(received, indirect=False)
+        )
+        self._task = asyncio.create_task(self._react(), name="remote-hub")
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        undeclare(self._subscriber)
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+        for attached in list(self._attached):
+            attached.detach()
+
+    @property
+    def attached(self) -> tuple[RemoteAttached, ...]:
+        return tuple(self._attached)
+
+    async def attach(
+        self, reactor: Reactor, *, name: str | None = None, priority: int | None = None
+    ) -> RemoteAttached:
+        """Run ``reactor`` as a remote client: ``on_attach`` now, then
+        ``react(frame)`` on every frame, its command submitted for that frame."""
+        notify_attached(reactor)
+        try:
+            client = await self.remote.connect(
+                name or reactor.name,
+                reactor.priority if priority is None else priority,
+                reactor=True,
+            )
+        except BaseException:
+            notify_detached(reactor)
+            raise
+        attached = RemoteAttached(self, reactor, client)
+        self._attached[attached] = None
+        return attached
+
+    def _deliver(self, frame: Frame) -> None:
+        if self._new.is_set():
+            self.skipped += 1
+        self._latest = frame
+        self._new.set()
+
+    async def _react(self) -> None:
+        while True:
+            await self._new.wait()
+            self._new.clear()
+            frame = self._latest
+            assert frame is not None
+            self.frames += 1
+            for attached in list(self._attached):
+                client = attached.client
+                if not client.connected:
+                    attached.detach()
+                    continue
+                try:
+                    command = attached.reactor.react(frame)
+                except Exception:
+                    logger.exception("%s crashed; detaching it", attached.reactor.name)
+                    attached.detach()
+                    continue
+                if command is None:
+                    client.reacted(frame.seq)
+                else:
+                    try:
+                        client.submit_nowait(command, frame=frame.seq).add_done_callback(_retrieved)
+                    except (CommandingSensorsError, ValueError) as error:
+                        logger.warning("%s: %s", attached.reactor.name, error)
+                        client.reacted(frame.seq)

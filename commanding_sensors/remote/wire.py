@@ -1,0 +1,364 @@
+"""What goes over Zenoh between a server and its remote clients: the key
+expressions and one pydantic model per payload.
+
+The protocol knows nothing about Zenoh's API (that is :mod:`.bridge` and
+:mod:`.client`): it turns bytes into validated models and models into bytes, and a
+malformed payload is one :class:`WireError` whose message names the field and
+the value.  Every payload is JSON (frames, records and snapshots carry ``inf`` for
+*no echo*, as the trace files do).
+
+Keys, under a prefix (default ``commanding_sensors/<robot name>``):
+
+==================  =========================================================
+``P/rpc``           the server's queryable: a :data:`Request` in, a :data:`Reply` out
+``P/frames``        each sensor frame the server's hub publishes (:class:`FrameMessage`)
+``P/records``       each verdict, decision and notice (:data:`ServerRecord`)
+``P/status``        who has control, the robot's state, every client (:class:`Status`)
+``P/reacted``       a remote reactor that had no command for a frame (:class:`Reacted`)
+``P/server``        the server's liveliness token
+``P/clients/NAME``  each remote client's liveliness token (its presence)
+==================  =========================================================
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated, Literal, TypeVar
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+
+from ..commands import CommandField, Priority, Verdict
+from ..errors import CommandingSensorsError, explain
+from ..frames import Frame
+from ..robot import BumperState, InfraredScan, RobotState, SonarScan
+from ..server import Control, Decision, Notice, ServerRecord
+
+__all__ = [
+    "ClientInfo",
+    "ClientName",
+    "Connect",
+    "Connected",
+    "Disconnect",
+    "Done",
+    "ExitReply",
+    "FrameMessage",
+    "Keys",
+    "Reacted",
+    "Refusal",
+    "Release",
+    "Reply",
+    "Request",
+    "SetPriority",
+    "Snapshot",
+    "SnapshotReply",
+    "Status",
+    "Submit",
+    "Trigger",
+    "WireError",
+    "Withdraw",
+    "decode",
+    "decode_record",
+    "decode_reply",
+    "decode_request",
+    "encode",
+]
+
+_FORBIDDEN_IN_A_CHUNK = re.compile(r"[/*$?#\x00-\x1f]")
+
+
+def _key_chunk(text: str) -> str:
+    """A name that is one chunk of a key expression (no ``/ * $ ? #``)."""
+    if _FORBIDDEN_IN_A_CHUNK.search(text):
+        raise ValueError("may not contain '/', '*', '$', '?', '#' or control characters")
+    return text
+
+
+ClientName = Annotated[str, Field(min_length=1, max_length=64), AfterValidator(_key_chunk)]
+"""A remote client's name: one chunk of its liveliness token's key."""
+
+SubmissionId = Annotated[str, Field(min_length=1, max_length=64)]
+"""Chosen by the client, unique among its submissions: what makes a retried
+submission execute at most once."""
+
+T = TypeVar("T")
+
+_WIRE = ConfigDict(frozen=True, extra="forbid", ser_json_inf_nan="constants")
+
+
+class WireError(CommandingSensorsError, ValueError):
+    """A payload that is not what the protocol says (its message names the field
+    and the value)."""
+
+
+class Keys:
+    """The key expressions under one prefix (see the module's docstring)."""
+
+    def __init__(self, prefix: str) -> None:
+        prefix = prefix.strip("/")
+        chunks = prefix.split("/")
+        if not prefix or any(not c or _FORBIDDEN_IN_A_CHUNK.search(c) for c in chunks):
+            raise WireError(
+                f"prefix: {prefix!r} is not a key expression of plain chunks "
+                "(like 'commanding_sensors/sim')"
+            )
+        self.prefix = prefix
+        self.rpc = f"{prefix}/rpc"
+        self.frames = f"{prefix}/frames"
+        self.records = f"{prefix}/records"
+        self.status = f"{prefix}/status"
+        self.reacted = f"{prefix}/reacted"
+        self.server = f"{prefix}/server"
+        self.clients = f"{prefix}/clients/*"
+
+    def client(self, name: str) -> str:
+        return f"{self.prefix}/clients/{name}"
+
+    def client_of(self, key: str) -> str | None:
+        """The client's name in a token's key, ``None`` if it is not one."""
+        head, _, name = key.rpartition("/")
+        return name if head == f"{self.prefix}/clients" and name else None
+
+
+# ---------------------------------------------------------------------- requests
+
+
+class Connect(BaseModel):
+    """Connect ``client`` (it must hold its liveliness token already).  A
+    ``reactor`` reacts to every frame: the server waits for its reaction (a
+    submission or a :class:`Reacted`) before deciding, as the hub does locally."""
+
+    model_config = _WIRE
+    op: Literal["connect"] = "connect"
+    client: ClientName
+    priority: Priority = 5
+    reactor: bool = False
+
+
+class Submit(BaseModel):
+    """Submit ``command`` for ``client``; ``frame``: the frame it reacts to."""
+
+    model_config = _WIRE
+    op: Literal["submit"] = "submit"
+    client: ClientName
+    submission: SubmissionId
+    command: CommandField
+    priority: Priority | None = None
+    frame: int | None = None
+
+
+class Withdraw(BaseModel):
+    """The client stopped waiting for ``submission``: withdraw it if still pending."""
+
+    model_config = _WIRE
+    op: Literal["withdraw"] = "withdraw"
+    client: ClientName
+    submission: SubmissionId
+
+
+class SetPriority(BaseModel):
+    model_config = _WIRE
+    op: Literal["priority"] = "priority"
+    client: ClientName
+    priority: Priority
+
+
+class Disconnect(BaseModel):
+    model_config = _WIRE
+    op: Literal["disconnect"] = "disconnect"
+    client: ClientName
+
+
+class Trigger(BaseModel):
+    """Trigger the emergency exit ``exit``: the robot stops before the reply."""
+
+    model_config = _WIRE
+    op: Literal["trigger"] = "trigger"
+    exit: Annotated[str, Field(min_length=1, max_length=64)]
+    reason: Annotated[str, Field(max_length=200)] = ""
+
+
+class Release(BaseModel):
+    model_config = _WIRE
+    op: Literal["release"] = "release"
+    exit: Annotated[str, Field(min_length=1, max_length=64)]
+
+
+class Snapshot(BaseModel):
+    """Ask for the status and the history of decisions."""
+
+    model_config = _WIRE
+    op: Literal["snapshot"] = "snapshot"
+
+
+Request = Annotated[
+    Connect | Submit | Withdraw | SetPriority | Disconnect | Trigger | Release | Snapshot,
+    Field(discriminator="op"),
+]
+
+
+class Reacted(BaseModel):
+    """A remote reactor had no command for frame ``frame`` (published on ``P/reacted``)."""
+
+    model_config = _WIRE
+    client: ClientName
+    frame: int
+
+
+# ---------------------------------------------------------------------- replies
+
+
+class Connected(BaseModel):
+    model_config = _WIRE
+    kind: Literal["connected"] = "connected"
+    client: str
+    client_id: int
+    priority: Priority
+
+
+class Refusal(BaseModel):
+    """The request was not carried out; ``reason`` says why (an unknown client, a
+    malformed payload, a command beyond the robot's limits, a stopped server)."""
+
+    model_config = _WIRE
+    kind: Literal["refusal"] = "refusal"
+    op: str
+    reason: str
+
+
+class Done(BaseModel):
+    model_config = _WIRE
+    kind: Literal["done"] = "done"
+    op: str
+    detail: str = ""
+
+
+class ExitReply(BaseModel):
+    """An exit after a trigger or a release; ``stopped``: the robot took the stop."""
+
+    model_config = _WIRE
+    kind: Literal["exit"] = "exit"
+    exit: str
+    triggered: bool
+    count: int
+    stopped: bool = True
+    reason: str = ""
+
+
+class ClientInfo(BaseModel):
+    """One client as the server sees it."""
+
+    model_config = _WIRE
+    name: str
+    id: int
+    priority: Priority
+    accepted: int
+    rejected: int
+    remote: bool
+
+
+class Status(BaseModel):
+    """The server at one moment (published on ``P/status``; in every snapshot)."""
+
+    model_config = _WIRE
+    kind: Literal["status"] = "status"
+    time: float
+    robot: str
+    state: RobotState | None
+    control: Control | None
+    emergency: bool
+    lock: int | None
+    decisions: int
+    pending: int
+    clients: tuple[ClientInfo, ...]
+
+
+class SnapshotReply(BaseModel):
+    model_config = _WIRE
+    kind: Literal["snapshot"] = "snapshot"
+    status: Status
+    history: tuple[Decision, ...]
+
+
+Reply = Annotated[
+    Connected | Verdict | Refusal | Done | ExitReply | SnapshotReply, Field(discriminator="kind")
+]
+
+
+# ---------------------------------------------------------------------- frames
+
+
+class FrameMessage(BaseModel):
+    """A :class:`~commanding_sensors.frames.Frame` on the wire."""
+
+    model_config = _WIRE
+    kind: Literal["frame"] = "frame"
+    seq: int
+    time: float
+    sonar: SonarScan | None
+    infrared: InfraredScan | None
+    bumpers: BumperState | None
+    state: RobotState | None
+    errors: dict[str, str] = {}
+
+    @classmethod
+    def of(cls, frame: Frame) -> FrameMessage:
+        return cls(
+            seq=frame.seq,
+            time=frame.time,
+            sonar=frame.sonar,
+            infrared=frame.infrared,
+            bumpers=frame.bumpers,
+            state=frame.state,
+            errors=frame.errors,
+        )
+
+    def frame(self) -> Frame:
+        return Frame(
+            self.seq, self.time, self.sonar, self.infrared, self.bumpers, self.state, self.errors
+        )
+
+
+# ---------------------------------------------------------------------- coding
+
+M = TypeVar("M", bound=BaseModel)
+_REQUEST: TypeAdapter[Request] = TypeAdapter(Request)
+_REPLY: TypeAdapter[Reply] = TypeAdapter(Reply)
+_RECORD: TypeAdapter[ServerRecord] = TypeAdapter(
+    Annotated[Verdict | Decision | Notice, Field(discriminator="kind")]
+)
+
+
+def _validate(adapter: TypeAdapter[T], payload: bytes | None, source: str) -> T:
+    if not payload:
+        raise WireError(f"{source}: an empty payload (expected JSON)")
+    try:
+        return adapter.validate_json(payload)
+    except ValidationError as error:
+        raise WireError(explain(source, error, whole_path=True)) from None
+
+
+def decode(model: type[M], payload: bytes | None, source: str) -> M:
+    """``payload`` validated as ``model``; a :class:`WireError` naming ``source``,
+    the field and the value if it is not one."""
+    if not payload:
+        raise WireError(f"{source}: an empty payload (expected JSON)")
+    try:
+        return model.model_validate_json(payload)
+    except ValidationError as error:
+        raise WireError(explain(source, error, whole_path=True)) from None
+
+
+def decode_request(payload: bytes | None) -> Request:
+    return _validate(_REQUEST, payload, "request")
+
+
+def decode_reply(payload: bytes | None) -> Reply:
+    return _validate(_REPLY, payload, "reply")
+
+
+def decode_record(payload: bytes | None) -> ServerRecord:
+    return _validate(_RECORD, payload, "record")
+
+
+def encode(message: BaseModel) -> bytes:
+    return message.model_dump_json().encode()
