@@ -1,5 +1,6 @@
 """``python -m commanding_sensors replay TRACE [--plot PATH]``: redraw a run's figure
-from its trace alone, and print what the trace holds.
+from its trace alone, and print what the trace holds.  (``serve`` and ``watch``:
+the server on Zenoh and its live view, :mod:`commanding_sensors.tooling.serve`.)
 
 Exit status: 0, the whole trace was drawn; 1, a partial trace was drawn (a bad line,
 whose error is printed as a warning, and the records before it; or no end record:
@@ -15,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .tooling.figures import FiguresUnavailable, plot_trace
+from .tooling.serve import add_commands as add_remote_commands
 from .tooling.trace import TraceError, read_trace
 
 
@@ -69,7 +71,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     rp = commands.add_parser("replay", help="redraw the figure of a trace")
     rp.add_argument("trace", type=Path, help="a trace written with --trace (JSON lines)")
     rp.add_argument("--plot", type=Path, default=None, help="figure path (default: beside it)")
+    add_remote_commands(commands)  # serve, watch
     args = parser.parse_args(argv)
+    if args.command in ("serve", "watch"):
+        return int(args.handler(args))
     return replay(args.trace, args.plot)
 
 

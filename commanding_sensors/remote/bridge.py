@@ -96,7 +96,7 @@ from .wire import (
 )
 
 if TYPE_CHECKING:
-    from ..sensing import SensorHub
+    from ..sensing import Readings, SensorHub
 
 __all__ = ["SESSION_EXIT", "ServeBridge"]
 
@@ -244,12 +244,14 @@ class ServeBridge:
         self._dedup: OrderedDict[tuple[str, str], _Entry] = OrderedDict()
         self._reactions = _Reactions()
         self._reacted = asyncio.Event()
+        self._connected = asyncio.Event()
         self._session: zenoh.Session | None = None
         self._entities: list[object] = []
         self._closing = False
         self._tasks: asyncio.TaskGroup | None = None
         self._status_at = -1.0
         self._listening = {"records": False, "frames": False, "status": False}
+        self._readings: Readings | None = None
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -311,8 +313,7 @@ class ServeBridge:
             self._records = self.server.subscribe()
             self._tasks.create_task(self._pump_records(), name="zenoh-records")
             if self.hub is not None:
-                self._readings = self.hub.subscribe("zenoh bridge")
-                self._tasks.create_task(self._pump_frames(), name="zenoh-frames")
+                self.serve_frames(self.hub)
         except BaseException:
             self._closing = True
             undeclare(*reversed(self._entities))
@@ -327,7 +328,7 @@ class ServeBridge:
         for name in list(self.remote):
             self._disconnect(name, "the bridge is closing")
         self._records.close()
-        if self.hub is not None:
+        if self._readings is not None:
             self._readings.close()
         try:
             if self._tasks is not None:
@@ -337,6 +338,22 @@ class ServeBridge:
             self._entities.clear()
             if self._session is not None:
                 await close_session(self._session)
+
+    def serve_frames(self, hub: SensorHub) -> None:
+        """Publish ``hub``'s frames from now on (given at construction, from the
+        start); for a hub entered after the bridge."""
+        if self._tasks is None or self._readings is not None:
+            raise RuntimeError("serve_frames: the bridge is not running, or serves frames already")
+        self.hub = hub
+        self._readings = hub.subscribe("zenoh bridge")
+        self._tasks.create_task(self._pump_frames(self._readings), name="zenoh-frames")
+
+    async def wait_for_clients(self, count: int) -> None:
+        """Return once ``count`` remote clients are connected (no timer: it waits
+        on the network alone, so it may be used on a virtual-time loop)."""
+        while len(self.remote) < count:
+            self._connected.clear()
+            await self._connected.wait()
 
     def _matching(self, what: str) -> zenoh.handlers.Callback[zenoh.MatchingStatus]:
         def changed(status: zenoh.MatchingStatus) -> None:
@@ -509,6 +526,7 @@ class ServeBridge:
             return
         self.present.add(name)
         self.remote[name] = _Remote(client, request.reactor)
+        self._connected.set()
         logger.info("remote client %s: client %d (priority %d)", name, client.id, client.priority)
         _reply(query, self.keys.rpc, Connected(client=name, client_id=client.id,
                                                priority=client.priority))  # fmt: skip
@@ -600,12 +618,12 @@ class ServeBridge:
             ) or self._loop.time() - self._status_at >= _STATUS_EVERY:
                 self.publish_status()
 
-    async def _pump_frames(self) -> None:
+    async def _pump_frames(self, readings: Readings) -> None:
         """Each frame of the hub out on ``P/frames``; then wait for the remote
         reactors' reactions (see the module's docstring)."""
         virtual = clock.is_virtual(self._loop)
         notify = to_loop(self._loop, lambda _: self._reacted.set())
-        async for frame in self._readings:
+        async for frame in readings:
             if self._listening["frames"]:
                 self._put(self._frames_out, encode(FrameMessage.of(frame)))
             self.publish_status()

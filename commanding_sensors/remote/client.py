@@ -377,6 +377,7 @@ class RemoteServer:
             undeclare(*reversed(self._entities))
             await close_session(session)
             raise
+        self.server_present = True  # it answered (its token may still be on its way)
         if isinstance(snapshot, SnapshotReply):
             self._history.extend(snapshot.history)
             self._note_status(snapshot.status)

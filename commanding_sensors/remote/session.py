@@ -6,7 +6,7 @@ Zenoh's Python API is synchronous and calls back on its own threads.  Here:
 - :class:`ZenohSettings` is the one place a session is configured (endpoints,
   lease, scouting, an optional Zenoh config file for TLS and authentication);
 - :func:`open_session` and :func:`close_session` run the blocking calls in a
-  thread, each bounded in time;
+  thread, each bounded in wall-clock time;
 - :func:`to_loop` wraps a function of the loop so that a Zenoh thread may call
   it: the call is queued with ``loop.call_soon_threadsafe`` (the only thing done
   on Zenoh's thread), and dropped once the loop has closed.
@@ -18,6 +18,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Literal, Self, TypeVar
@@ -25,6 +26,7 @@ from typing import Annotated, Literal, Self, TypeVar
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from .. import clock
 from ..errors import CommandingSensorsError
 
 __all__ = [
@@ -100,30 +102,47 @@ class ZenohSettings(BaseModel):
         return config
 
 
+async def _bounded_call(call: Callable[[], T], limit: float) -> T:
+    """``call()`` in a thread, waited for at most ``limit`` wall-clock seconds
+    (``TimeoutError`` then; the call goes on in its thread).
+
+    On a virtual-time loop the wait is in the loop's thread: a loop timer would
+    come due at once (the virtual clock does not wait for threads), and the
+    clock standing still while Zenoh works is what virtual time means."""
+    if clock.is_virtual():
+        outcome: list[T | BaseException] = []
+
+        def run() -> None:
+            try:
+                outcome.append(call())
+            except BaseException as error:
+                outcome.append(error)
+
+        thread = threading.Thread(target=run, name="zenoh-call", daemon=True)
+        thread.start()
+        thread.join(limit)
+        if not outcome:
+            raise TimeoutError
+        if isinstance(outcome[0], BaseException):
+            raise outcome[0]
+        return outcome[0]
+    running = asyncio.ensure_future(asyncio.to_thread(call))
+    async with asyncio.timeout(limit):
+        return await asyncio.shield(running)
+
+
 async def open_session(settings: ZenohSettings) -> zenoh.Session:
     """A new Zenoh session, opened in a thread within ``settings.open_timeout``;
     :class:`RemoteError` if Zenoh refuses the configuration or takes too long."""
     try:
         config = settings.config()
-    except zenoh.ZError as error:
-        raise RemoteError(f"Zenoh configuration: {error}") from None
-    opening = asyncio.ensure_future(asyncio.to_thread(zenoh.open, config))
-    try:
-        async with asyncio.timeout(settings.open_timeout):
-            return await asyncio.shield(opening)
+        return await _bounded_call(lambda: zenoh.open(config), settings.open_timeout)
     except TimeoutError:
-        # It may still open: then close it, nobody will use it.
-        opening.add_done_callback(_close_when_opened)
         raise RemoteError(
             f"Zenoh did not open a session within {settings.open_timeout:g} s"
         ) from None
     except zenoh.ZError as error:
         raise RemoteError(f"Zenoh could not open a session: {error}") from None
-
-
-def _close_when_opened(opening: asyncio.Future[zenoh.Session]) -> None:
-    if not opening.cancelled() and opening.exception() is None:
-        opening.result().close()
 
 
 CLOSE_TIMEOUT = 5.0
@@ -132,10 +151,8 @@ CLOSE_TIMEOUT = 5.0
 
 async def close_session(session: zenoh.Session) -> None:
     """Close ``session`` in a thread, waiting at most :data:`CLOSE_TIMEOUT`."""
-    closing = asyncio.ensure_future(asyncio.to_thread(session.close))
     try:
-        async with asyncio.timeout(CLOSE_TIMEOUT):
-            await asyncio.shield(closing)
+        await _bounded_call(session.close, CLOSE_TIMEOUT)
     except TimeoutError:
         logger.warning("the Zenoh session did not close within %g s", CLOSE_TIMEOUT)
     except zenoh.ZError as error:
