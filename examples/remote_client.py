@@ -44,7 +44,7 @@ async def run(args: argparse.Namespace) -> int:
         for reactor in reactors(args.experiment, args.client, args.navigator):
             attached = await hub.attach(reactor)
             print(f"{attached.client.name}: client {attached.client.id}", flush=True)
-        while remote.server_present and hub.attached:
+        while remote.server_present and hub.attached:  # noqa: ASYNC110 (set by Zenoh)
             await asyncio.sleep(0.1)
     print(f"done after {hub.frames} frames", flush=True)
     return 0

@@ -26,7 +26,7 @@ from commanding_sensors.remote import (
 )
 from commanding_sensors.remote.watch import render, watch
 from commanding_sensors.remote.wire import Keys, Submit, decode_reply, encode
-from commanding_sensors.server import Notice
+from commanding_sensors.server import Notice, ServerConfig
 from commanding_sensors.sim import SimulatedRobot, World
 from commanding_sensors.testing import RecordingRobot
 from examples import experiment1
@@ -50,12 +50,12 @@ async def until(condition: Callable[[], bool], what: str) -> None:
 
 @asynccontextmanager
 async def served(
-    robot: RecordingRobot | SimulatedRobot, **config: object
+    robot: RecordingRobot, config: ServerConfig | None = None
 ) -> AsyncIterator[tuple[Server, ServeBridge, RemoteServer]]:
     """A server on Zenoh and a remote server connected to it."""
     endpoint = free_endpoint()
     async with (
-        Server(robot, **config) as server,
+        Server(robot, config) as server,
         ServeBridge(server, settings=ZenohSettings(listen=(endpoint,))) as bridge,
         RemoteServer(settings=ZenohSettings(connect=(endpoint,))) as remote,
     ):
@@ -67,10 +67,13 @@ async def raw_query(remote: RemoteServer, payload: bytes) -> bytes:
     loop = asyncio.get_running_loop()
     got: asyncio.Future[bytes] = loop.create_future()
 
+    def settle(data: bytes) -> None:
+        if not got.done():
+            got.set_result(data)
+
     def replied(reply: zenoh.Reply) -> None:
         assert reply.ok is not None
-        data = reply.ok.payload.to_bytes()
-        loop.call_soon_threadsafe(lambda: got.done() or got.set_result(data))
+        loop.call_soon_threadsafe(settle, reply.ok.payload.to_bytes())
 
     remote.session.get(
         remote.keys.rpc, zenoh.handlers.Callback(replied), payload=payload, timeout=WAIT
@@ -104,7 +107,7 @@ async def test_a_remote_submit_gets_the_same_verdict_as_a_local_one() -> None:
 
 async def test_a_remote_client_contests_priority_with_a_local_one() -> None:
     robot = RecordingRobot()
-    async with served(robot, hold_timeout=WAIT) as (server, _, remote):
+    async with served(robot, ServerConfig(hold_timeout=WAIT)) as (server, _, remote):
         local = server.connect("local navigator", priority=9)
         teleop = await remote.connect("teleop", priority=2)
         won, lost = await in_one_decision(
