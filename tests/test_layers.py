@@ -18,6 +18,7 @@ MODELS = {"commands", "clock", "robot", "decision", "frames", "errors", "body"}
 CORE = {"arbitration", "handles"}
 SERVER = {"server"}
 SENSING = {"sensing"}
+REMOTE = {"remote"}
 SENSORS = {"sensors"}
 CLIENTS = {"clients"}
 SIM = {"sim"}
@@ -25,21 +26,24 @@ SERIAL = {"serial"}
 # The experiment tooling, the top layer: its subpackage and the command-line entry points.
 TOOLING = {"tooling", "__main__", "emulator", "testing"}
 
-ABOVE_MODELS = CORE | SERVER | SENSING | SENSORS | CLIENTS | SIM | SERIAL | TOOLING
+ABOVE_MODELS = CORE | SERVER | SENSING | REMOTE | SENSORS | CLIENTS | SIM | SERIAL | TOOLING
 
 FORBIDDEN: dict[str, set[str]] = {
     # the models know nothing but each other
     **{m: ABOVE_MODELS for m in MODELS},
     # the arbitration core and the handles: models only
-    **{m: SERVER | SENSING | SENSORS | CLIENTS | SIM | SERIAL | TOOLING for m in CORE},
-    "server": SENSING | SENSORS | CLIENTS | SIM | SERIAL | TOOLING,
-    "sensing": SENSORS | CLIENTS | SIM | SERIAL | TOOLING,
+    **{m: SERVER | SENSING | REMOTE | SENSORS | CLIENTS | SIM | SERIAL | TOOLING for m in CORE},
+    "server": SENSING | REMOTE | SENSORS | CLIENTS | SIM | SERIAL | TOOLING,
+    "sensing": REMOTE | SENSORS | CLIENTS | SIM | SERIAL | TOOLING,
+    # the server on Zenoh: above the server and the sensing task, below the tooling;
+    # the paper's clients run on it unchanged, so it needs none of them
+    "remote": SENSORS | CLIENTS | SIM | SERIAL | TOOLING,
     # sensor models and the paper's clients read frames; they do not need the server
-    "sensors": CORE | SERVER | SENSING | CLIENTS | SIM | SERIAL | TOOLING,
-    "clients": CORE | SERVER | SENSING | SIM | SERIAL | TOOLING,
+    "sensors": CORE | SERVER | SENSING | REMOTE | CLIENTS | SIM | SERIAL | TOOLING,
+    "clients": CORE | SERVER | SENSING | REMOTE | SIM | SERIAL | TOOLING,
     # the low-level controllers implement the robot interface and nothing above it
-    "sim": CORE | SERVER | SENSING | SENSORS | CLIENTS | SERIAL | TOOLING,
-    "serial": CORE | SERVER | SENSING | SENSORS | CLIENTS | TOOLING,
+    "sim": CORE | SERVER | SENSING | REMOTE | SENSORS | CLIENTS | SERIAL | TOOLING,
+    "serial": CORE | SERVER | SENSING | REMOTE | SENSORS | CLIENTS | TOOLING,
 }
 
 # Known exceptions, each with its reason; the list only shrinks.
@@ -123,4 +127,5 @@ def test_the_top_level_names_neither_the_tooling_nor_the_test_doubles() -> None:
         check=True,
     ).stdout.split()
     assert not [m for m in loaded if m.startswith(("matplotlib", "commanding_sensors.tooling"))]
+    assert not [m for m in loaded if m.startswith(("zenoh", "commanding_sensors.remote"))]
     assert "commanding_sensors.testing" not in loaded
