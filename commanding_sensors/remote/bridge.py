@@ -137,10 +137,12 @@ class _Entry:
     """One submission as the dedup table keeps it: its verdict once known, and the
     queries (the first and any retries) still waiting for it."""
 
-    __slots__ = ("future", "key", "queries", "verdict")
+    __slots__ = ("future", "queries", "reply_key", "verdict")
 
-    def __init__(self, key: str, future: asyncio.Future[Verdict], query: zenoh.Query) -> None:
-        self.key = key
+    def __init__(
+        self, reply_key: str, future: asyncio.Future[Verdict], query: zenoh.Query
+    ) -> None:
+        self.reply_key = reply_key
         self.future = future
         self.queries = [query]
         self.verdict: BaseModel | None = None
@@ -148,7 +150,7 @@ class _Entry:
 
     def add(self, query: zenoh.Query) -> None:
         if self.verdict is not None:
-            _reply(query, self.key, self.verdict)
+            _reply(query, self.reply_key, self.verdict)
         else:
             self.queries.append(query)
 
@@ -159,7 +161,7 @@ class _Entry:
             self.verdict = future.result()
         queries, self.queries = self.queries, []
         for query in queries:
-            _reply(query, self.key, self.verdict)
+            _reply(query, self.reply_key, self.verdict)
 
 
 class _Reactions:
