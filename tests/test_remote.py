@@ -170,6 +170,23 @@ async def test_a_submission_sent_twice_is_executed_once() -> None:
         assert robot.executed == [Command.go_forward()]
 
 
+async def test_an_unanswered_submission_is_sent_again_and_still_executed_once() -> None:
+    robot = RecordingRobot(delay=1.0)  # each execute outlasts the client's timeout
+    endpoint = free_endpoint()
+    async with (
+        Server(robot) as server,
+        ServeBridge(server, settings=ZenohSettings(listen=(endpoint,))) as bridge,
+        RemoteServer(
+            settings=ZenohSettings(connect=(endpoint,)), timeout=0.2, retries=50
+        ) as remote,
+    ):
+        teleop = await remote.connect("teleop")
+        verdict = await teleop.submit(Command.go_forward())
+        assert verdict.outcome is Outcome.ACCEPTED
+        assert bridge.duplicates >= 1
+        assert robot.executed == [Command.go_forward()]
+
+
 async def test_a_remote_emergency_exit_stops_the_robot() -> None:
     robot = RecordingRobot()
     async with served(robot) as (server, _, remote):

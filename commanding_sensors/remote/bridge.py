@@ -243,6 +243,8 @@ class ServeBridge:
         """True once the bridge lost its Zenoh session while running."""
         self.refusals = 0
         """Requests refused (unknown clients, malformed payloads, ...)."""
+        self.duplicates = 0
+        """Submissions seen again (retries), answered with the first one's verdict."""
         self._dedup: OrderedDict[tuple[str, str], _Entry] = OrderedDict()
         self._reactions = _Reactions()
         self._reacted = asyncio.Event()
@@ -473,6 +475,7 @@ class ServeBridge:
         key = (request.client, request.submission)
         entry = self._dedup.get(key)
         if entry is not None:  # a retry: the first one's verdict, never a second run
+            self.duplicates += 1
             entry.add(query)
             return
         why = self._unknown(request.client)

@@ -417,25 +417,24 @@ class RemoteServer:
     # ------------------------------------------------------------------ requests
 
     def _send(self, message: BaseModel, then: Callable[[Answer], object]) -> None:
-        """Send a request; ``then(reply)`` on the loop, with ``None`` if no reply
-        came within ``timeout`` (an error reply or a bad payload: the exception)."""
+        """Send a request; ``then(answer)`` on the loop: the reply, an exception (a
+        payload that is not a reply), or ``None`` if no reply came within
+        ``timeout`` (Zenoh reports that as an error reply; the bridge sends none)."""
         answered = to_loop(self._loop, then)
         replied = False
 
         def on_reply(reply: zenoh.Reply) -> None:
             nonlocal replied
-            replied = True
             ok = reply.ok
-            result: Answer
             if ok is None:
                 err = reply.err
-                result = RemoteError(err.payload.to_string() if err is not None else "an error")
-            else:
-                try:
-                    result = decode_reply(ok.payload.to_bytes())
-                except WireError as error:
-                    result = error
-            answered(result)
+                logger.debug("%s: %s", self.keys.rpc, err.payload.to_string() if err else "?")
+                return  # a timeout: no answer (on_done says so)
+            replied = True
+            try:
+                answered(decode_reply(ok.payload.to_bytes()))
+            except WireError as error:
+                answered(error)
 
         def on_done() -> None:
             if not replied:
