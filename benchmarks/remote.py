@@ -53,7 +53,7 @@ from commanding_sensors.remote import RemoteServer, ZenohSettings
 
 async def main(endpoint, name, mode, *rest):
     settings = ZenohSettings(connect=(endpoint,), lease=float(rest[-1]))
-    async with RemoteServer(settings=settings, timeout=30) as remote:
+    async with RemoteServer(settings=settings, timeout=5) as remote:
         client = await remote.connect(name, priority=5)
         command = Command.go_forward(0.2)
         if mode == "latency":

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import threading
 from collections import OrderedDict
@@ -70,6 +71,7 @@ from .session import (
     undeclare,
 )
 from .wire import (
+    Answer,
     ClientInfo,
     Connect,
     Connected,
@@ -124,44 +126,46 @@ def _reply(query: zenoh.Query, key: str, message: BaseModel) -> None:
 
 
 class _Remote:
-    """A client connected through the bridge."""
+    """A client connected through the bridge, and where its answers go."""
 
-    __slots__ = ("client", "reactor")
+    __slots__ = ("answers", "client", "reactor")
 
-    def __init__(self, client: Client, reactor: bool) -> None:
+    def __init__(self, client: Client, reactor: bool, answers: zenoh.Publisher) -> None:
         self.client = client
         self.reactor = reactor
+        self.answers = answers
+
+
+Answering = Callable[[BaseModel], None]
+"""Sends the verdict (or a refusal) of one submission back the way it came."""
 
 
 class _Entry:
-    """One submission as the dedup table keeps it: its verdict once known, and the
-    queries (the first and any retries) still waiting for it."""
+    """One submission as the dedup table keeps it: its verdict once known, and
+    who is still waiting for it (the first sending and any retries)."""
 
-    __slots__ = ("future", "queries", "reply_key", "verdict")
+    __slots__ = ("future", "verdict", "waiting")
 
-    def __init__(
-        self, reply_key: str, future: asyncio.Future[Verdict], query: zenoh.Query
-    ) -> None:
-        self.reply_key = reply_key
+    def __init__(self, future: asyncio.Future[Verdict], answer: Answering) -> None:
         self.future = future
-        self.queries = [query]
+        self.waiting = [answer]
         self.verdict: BaseModel | None = None
         future.add_done_callback(self._answered)
 
-    def add(self, query: zenoh.Query) -> None:
+    def add(self, answer: Answering) -> None:
         if self.verdict is not None:
-            _reply(query, self.reply_key, self.verdict)
+            answer(self.verdict)
         else:
-            self.queries.append(query)
+            self.waiting.append(answer)
 
     def _answered(self, future: asyncio.Future[Verdict]) -> None:
         if future.cancelled():
             self.verdict = Refusal(op="submit", reason="withdrawn: its client stopped waiting")
         else:
             self.verdict = future.result()
-        queries, self.queries = self.queries, []
-        for query in queries:
-            _reply(query, self.reply_key, self.verdict)
+        waiting, self.waiting = self.waiting, []
+        for answer in waiting:
+            answer(self.verdict)
 
 
 class _Reactions:
@@ -298,6 +302,11 @@ class ServeBridge:
             )
             self._entities.append(
                 session.declare_subscriber(
+                    keys.submit, zenoh.handlers.Callback(self._on_submit, indirect=False)
+                )
+            )
+            self._entities.append(
+                session.declare_subscriber(
                     keys.reacted, zenoh.handlers.Callback(self._on_reacted, indirect=False)
                 )
             )
@@ -400,6 +409,19 @@ class ServeBridge:
         if isinstance(request, Submit) and request.frame is not None:
             self._reactions.saw(request.client, request.frame)
 
+    def _on_submit(self, sample: zenoh.Sample) -> None:
+        """A published submission (on a Zenoh thread): as :meth:`_on_query`."""
+        try:
+            request = decode(Submit, sample.payload.to_bytes(), "submit")
+        except WireError as error:  # no client to answer: it times out there
+            self.refusals += 1
+            logger.debug("%s", error)
+            return
+        with contextlib.suppress(RuntimeError):  # the loop has closed
+            self._loop.call_soon_threadsafe(self._published, request)
+        if request.frame is not None:
+            self._reactions.saw(request.client, request.frame)
+
     def _on_reacted(self, sample: zenoh.Sample) -> None:
         try:
             reacted = decode(Reacted, sample.payload.to_bytes(), "reacted")
@@ -432,8 +454,41 @@ class ServeBridge:
         remote = self.remote.pop(name, None)
         if remote is not None:
             logger.info("remote client %s disconnected: %s", name, why)
-            remote.client.disconnect()
+            remote.client.disconnect()  # its refusals go out by session.put
+            undeclare(remote.answers)
             self._reactions.forget(name)
+
+    def _published(self, request: Submit) -> None:
+        """A published submission, on the loop: answered on ``P/answers/NAME``."""
+        answer = functools.partial(self._answer_to, request.client, request.submission)
+        try:
+            if self._closing or not self.server.running:
+                self.refusals += 1
+                answer(Refusal(op="submit", reason="the server is not running"))
+            else:
+                self._submit(request, answer)
+        except (CommandingSensorsError, ValueError, TypeError, KeyError) as error:
+            self.refusals += 1
+            answer(Refusal(op="submit", reason=str(error)))
+        except Exception as error:
+            logger.exception("a submission failed")
+            answer(Refusal(op="submit", reason=f"the server failed: {error!r}"))
+
+    def _answer_to(self, client: str, submission: str, reply: BaseModel) -> None:
+        assert isinstance(reply, Verdict | Refusal)
+        payload = encode(Answer(submission=submission, reply=reply))
+        remote = self.remote.get(client)
+        try:
+            if remote is not None:
+                remote.answers.put(payload)
+            elif self._session is not None and not self._closing:  # gone, or never known
+                self._session.put(
+                    self.keys.answers(client),
+                    payload,
+                    congestion_control=zenoh.CongestionControl.DROP,
+                )
+        except zenoh.ZError as error:
+            logger.debug("an answer was not sent: %s", error)
 
     def _refuse(self, query: zenoh.Query, op: str, reason: str) -> None:
         self.refusals += 1
@@ -445,7 +500,7 @@ class ServeBridge:
             if self._closing or not self.server.running:
                 self._refuse(query, request.op, "the server is not running")
             elif isinstance(request, Submit):
-                self._submit(request, query)
+                self._submit(request, functools.partial(_reply, query, self.keys.rpc))
             elif isinstance(request, Connect):
                 assert self._tasks is not None
                 self._tasks.create_task(self._connect(request, query))
@@ -471,20 +526,21 @@ class ServeBridge:
             return f"client {name!r} holds no liveliness token"
         return None
 
-    def _submit(self, request: Submit, query: zenoh.Query) -> None:
+    def _submit(self, request: Submit, answer: Answering) -> None:
         key = (request.client, request.submission)
         entry = self._dedup.get(key)
         if entry is not None:  # a retry: the first one's verdict, never a second run
             self.duplicates += 1
-            entry.add(query)
+            entry.add(answer)
             return
         why = self._unknown(request.client)
         if why is not None:
-            self._refuse(query, "submit", why)
+            self.refusals += 1
+            answer(Refusal(op="submit", reason=why))
             return
         client = self.remote[request.client].client
         future = client.submit_nowait(request.command, priority=request.priority)
-        self._dedup[key] = _Entry(self.keys.rpc, future, query)
+        self._dedup[key] = _Entry(future, answer)
         while len(self._dedup) > self.dedup_size:
             self._dedup.popitem(last=False)
 
@@ -530,7 +586,10 @@ class ServeBridge:
             self._refuse(query, "connect", str(error))
             return
         self.present.add(name)
-        self.remote[name] = _Remote(client, request.reactor)
+        answers = self.session.declare_publisher(
+            self.keys.answers(name), congestion_control=zenoh.CongestionControl.DROP, express=True
+        )
+        self.remote[name] = _Remote(client, request.reactor, answers)
         self._connected.set()
         logger.info("remote client %s: client %d (priority %d)", name, client.id, client.priority)
         _reply(query, self.keys.rpc, Connected(client=name, client_id=client.id,
@@ -550,12 +609,19 @@ class ServeBridge:
         def replied(reply: zenoh.Reply) -> None:
             queued(reply.ok is not None)
 
+        limit = self.settings.lease
         self.session.liveliness().get(
             self.keys.client(name),
             zenoh.handlers.Callback(replied, lambda: queued(False), indirect=False),
-            timeout=self.settings.lease,
+            timeout=limit,
         )
-        return await found
+        if clock.is_virtual(self._loop):
+            return await found  # (a loop timer would come due at once; Zenoh's bounds it)
+        try:
+            async with asyncio.timeout(2 * limit):  # should Zenoh never call back
+                return await found
+        except TimeoutError:
+            return False
 
     async def _trigger(self, name: str, reason: str, query: zenoh.Query | None = None) -> None:
         exit = self.server.emergency_exit(name)

@@ -55,6 +55,7 @@ from .session import (
     undeclare,
 )
 from .wire import (
+    Answer,
     Connect,
     Connected,
     Disconnect,
@@ -96,14 +97,14 @@ class RemoteRefused(CommandingSensorsError, RuntimeError):
     """The server refused a request; the message is its reason."""
 
 
-Answer = Reply | Exception | None
+Returned = Reply | Exception | None
 """What a request comes to: its reply, an exception (an error reply, a bad
 payload), or ``None`` (no reply within the timeout)."""
 
 T = TypeVar("T")
 
 
-def _settle(future: asyncio.Future[Answer], answer: Answer) -> None:
+def _settle(future: asyncio.Future[Returned], answer: Returned) -> None:
     if not future.done():
         future.set_result(answer)
 
@@ -157,46 +158,58 @@ class RemoteSubscription:
 
 
 class _Submission:
-    """One submission on its way: sent, sent again if unanswered, its verdict or
-    its refusal into ``future``."""
+    """One submission on its way: published on ``P/submit``, published again
+    (the same id) if unanswered within the timeout, its verdict or its refusal
+    into ``future`` when its :class:`~.wire.Answer` comes."""
 
-    __slots__ = ("attempts", "client", "future", "request")
+    __slots__ = ("attempts", "client", "future", "payload", "request", "timer")
 
     def __init__(self, client: RemoteClient, request: Submit) -> None:
         self.client = client
         self.request = request
-        self.future: asyncio.Future[Verdict] = client.remote._loop.create_future()
-        self.future.add_done_callback(self._given_up)
+        self.payload = encode(request)
+        loop = client.remote._loop
+        self.future: asyncio.Future[Verdict] = loop.create_future()
+        self.future.add_done_callback(self._settled)
         self.attempts = 0
+        self.timer: asyncio.TimerHandle | None = None
+        client._pending[request.submission] = self
         self._send()
 
     def _send(self) -> None:
         self.attempts += 1
-        self.client.remote._send(self.request, self._replied)
+        remote = self.client.remote
+        self.timer = remote._loop.call_later(remote.timeout, self._unanswered)
+        remote._publish_submit(self.payload)
 
-    def _replied(self, reply: Answer) -> None:
-        future = self.future
-        if future.done():
+    def _unanswered(self) -> None:
+        self.timer = None
+        if self.future.done():
             return
-        if reply is None and self.attempts <= self.client.remote.retries:
+        remote = self.client.remote
+        if self.attempts <= remote.retries:
             self._send()  # the same id: the server runs it at most once
-        elif reply is None:
-            future.set_exception(
+        else:
+            self.future.set_exception(
                 RemoteError(
-                    f"{self.request.command}: no verdict within {self.client.remote.timeout:g} s "
+                    f"{self.request.command}: no verdict within {remote.timeout:g} s "
                     f"({self.attempts} attempts)"
                 )
             )
-        elif isinstance(reply, Exception):
-            future.set_exception(reply)
-        elif isinstance(reply, Verdict):
-            future.set_result(reply)
-        elif isinstance(reply, Refusal):
-            future.set_exception(RemoteRefused(f"submit: {reply.reason}"))
-        else:
-            future.set_exception(RemoteError(f"expected a verdict, got {reply!r}"))
 
-    def _given_up(self, future: asyncio.Future[Verdict]) -> None:
+    def answered(self, reply: Verdict | Refusal) -> None:
+        if self.future.done():
+            return
+        if isinstance(reply, Verdict):
+            self.future.set_result(reply)
+        else:
+            self.future.set_exception(RemoteRefused(f"submit: {reply.reason}"))
+
+    def _settled(self, future: asyncio.Future[Verdict]) -> None:
+        if self.timer is not None:
+            self.timer.cancel()
+            self.timer = None
+        self.client._settled(self.request.submission)
         if future.cancelled():  # withdraw it at the server, if it is not decided yet
             request = self.request
             withdraw = Withdraw(client=request.client, submission=request.submission)
@@ -208,13 +221,21 @@ class RemoteClient:
     interface of a local :class:`~commanding_sensors.server.Client`."""
 
     def __init__(
-        self, remote: RemoteServer, name: str, id: int, priority: int, token: zenoh.LivelinessToken
+        self,
+        remote: RemoteServer,
+        name: str,
+        id: int,
+        priority: int,
+        token: zenoh.LivelinessToken,
+        answers: object,
     ) -> None:
         self.remote = remote
         self.name = name
         self.id = id
         self._priority = priority
         self._token: zenoh.LivelinessToken | None = token
+        self._answers = answers  # the subscriber to P/answers/NAME
+        self._pending: dict[str, _Submission] = {}
         self._ids = itertools.count(1)
         self._tag = secrets.token_hex(4)  # submission ids unique across reconnections
         self.connected = True
@@ -265,12 +286,30 @@ class RemoteClient:
 
     def disconnect(self) -> None:
         """Leave the server: its liveliness token goes, and the server disconnects
-        it at once (its pending commands are refused)."""
+        it at once (its pending commands are refused, and their verdicts still
+        come back)."""
         self.connected = False
         token, self._token = self._token, None
         if token is not None:
             undeclare(token)
         self.remote._clients.pop(self.name, None)
+        if not self._pending:
+            self._close()
+
+    def _answer(self, answer: Answer) -> None:
+        submission = self._pending.get(answer.submission)
+        if submission is not None:
+            submission.answered(answer.reply)
+
+    def _settled(self, submission: str) -> None:
+        self._pending.pop(submission, None)
+        if not self.connected and not self._pending:
+            self._close()
+
+    def _close(self) -> None:
+        answers, self._answers = self._answers, None
+        undeclare(answers)
+        self.remote._answering.pop(self.name, None)
 
     @property
     def state(self) -> RobotState | None:
@@ -334,7 +373,8 @@ class RemoteServer:
         self.subscriber_queue = subscriber_queue
         self._history: deque[Decision] = deque(maxlen=history_size)
         self._status: wire.Status | None = None
-        self._clients: dict[str, RemoteClient] = {}
+        self._clients: dict[str, RemoteClient] = {}  # connected
+        self._answering: dict[str, RemoteClient] = {}  # connected, or awaiting verdicts
         self._exits: dict[str, RemoteExit] = {}
         self._subscriptions: dict[RemoteSubscription, None] = {}
         self._entities: list[object] = []
@@ -353,7 +393,10 @@ class RemoteServer:
             self._reacted_out = session.declare_publisher(
                 keys.reacted, congestion_control=zenoh.CongestionControl.DROP, express=True
             )
-            self._entities.append(self._reacted_out)
+            self._submit_out = session.declare_publisher(
+                keys.submit, congestion_control=zenoh.CongestionControl.DROP, express=True
+            )
+            self._entities += [self._reacted_out, self._submit_out]
             records = self._in_thread(decode_record, self._record)
             self._entities.append(session.declare_subscriber(keys.records, records))
             self._entities.append(
@@ -386,6 +429,10 @@ class RemoteServer:
     async def __aexit__(self, *exc: object) -> None:
         for client in list(self._clients.values()):
             client.disconnect()
+        for client in list(self._answering.values()):
+            for submission in list(client._pending.values()):
+                submission.future.cancel()
+            client._close()
         for subscription in list(self._subscriptions):
             subscription.close()
         undeclare(*reversed(self._entities))
@@ -416,7 +463,7 @@ class RemoteServer:
 
     # ------------------------------------------------------------------ requests
 
-    def _send(self, message: BaseModel, then: Callable[[Answer], object]) -> None:
+    def _send(self, message: BaseModel, then: Callable[[Returned], object]) -> None:
         """Send a request; ``then(answer)`` on the loop: the reply, an exception (a
         payload that is not a reply), or ``None`` if no reply came within
         ``timeout`` (Zenoh reports that as an error reply; the bridge sends none)."""
@@ -455,7 +502,7 @@ class RemoteServer:
     async def _request(self, message: BaseModel) -> Reply:
         """Send ``message`` and await its reply (sent again ``retries`` times)."""
         for _ in range(self.retries + 1):
-            future: asyncio.Future[Answer] = self._loop.create_future()
+            future: asyncio.Future[Returned] = self._loop.create_future()
             self._send(message, functools.partial(_settle, future))
             reply = await future
             if isinstance(reply, Exception):
@@ -466,6 +513,12 @@ class RemoteServer:
             f"no server answered {self.keys.rpc} within {self.timeout:g} s "
             f"({self.retries + 1} attempts)"
         )
+
+    def _publish_submit(self, payload: bytes) -> None:
+        try:
+            self._submit_out.put(payload)
+        except zenoh.ZError as error:  # its timer sends it again, or gives up
+            logger.debug("a submission was not sent: %s", error)
 
     def _publish_reacted(self, reacted: Reacted) -> None:
         with contextlib.suppress(zenoh.ZError):
@@ -505,17 +558,34 @@ class RemoteServer:
         then ask the server.  :class:`RemoteRefused` says why the server would not
         (a name taken, a bad priority, no presence seen)."""
         request = Connect(client=name, priority=priority, reactor=reactor)
+        if request.client in self._answering:
+            raise RemoteRefused(f"connect: a client named {name!r} is already connected from here")
+        # Where its answers come, then its presence, then the request.
+        answers = self.session.declare_subscriber(
+            self.keys.answers(request.client),
+            self._in_thread(
+                lambda b: decode(Answer, b, "answer"),
+                functools.partial(self._answered, request.client),
+            ),
+        )
         token = self.session.liveliness().declare_token(self.keys.client(request.client))
         try:
             reply = await self._request(request)
             connected = cast(Connected, _expect(reply, Connected))
         except BaseException:
-            undeclare(token)
+            undeclare(token, answers)
             raise
-        client = RemoteClient(self, connected.client, connected.client_id, connected.priority,
-                              token)  # fmt: skip
+        client = RemoteClient(
+            self, connected.client, connected.client_id, connected.priority, token, answers
+        )
         self._clients[client.name] = client
+        self._answering[client.name] = client
         return client
+
+    def _answered(self, name: str, answer: Answer) -> None:
+        client = self._answering.get(name)
+        if client is not None:
+            client._answer(answer)
 
     async def set_priority(self, name: str, priority: int) -> None:
         """Change a client's default priority at the server."""

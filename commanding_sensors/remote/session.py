@@ -59,7 +59,9 @@ class ZenohSettings(BaseModel):
     listening endpoint off the loopback interface is refused unless
     ``any_interface`` is set: a robot is not offered to a network by default.
     ``lease``: seconds after which a silent peer (frozen, unplugged) is declared
-    gone (Zenoh's ``transport/link/tx/lease``).  ``config_file``: a Zenoh JSON5
+    gone (Zenoh's ``transport/link/tx/lease``).  ``multicast`` and ``gossip``:
+    Zenoh's scouting, off: a server and its clients form a star of explicit
+    links (clients need not know each other).  ``config_file``: a Zenoh JSON5
     configuration read first (TLS certificates, user and password, access
     control); the fields here are applied over it.
     """
@@ -71,6 +73,7 @@ class ZenohSettings(BaseModel):
     connect: tuple[str, ...] = ()
     lease: Annotated[float, Field(gt=0.0, le=3600.0)] = 1.0
     multicast: bool = False
+    gossip: bool = False
     any_interface: bool = False
     config_file: Path | None = None
     open_timeout: Annotated[float, Field(gt=0.0)] = 10.0
@@ -96,6 +99,7 @@ class ZenohSettings(BaseModel):
         )
         config.insert_json5("mode", json.dumps(self.mode))
         config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
+        config.insert_json5("scouting/gossip/enabled", json.dumps(self.gossip))
         config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         config.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         config.insert_json5("transport/link/tx/lease", json.dumps(round(self.lease * 1000)))

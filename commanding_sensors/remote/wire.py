@@ -11,6 +11,8 @@ Keys, under a prefix (default ``commanding_sensors/<robot name>``):
 
 ==================  =========================================================
 ``P/rpc``           the server's queryable: a :data:`Request` in, a :data:`Reply` out
+``P/submit``        a :class:`Submit` published (the fast way: no query to set up)
+``P/answers/NAME``  the :class:`Answer` to each submission published by client NAME
 ``P/frames``        each sensor frame the server's hub publishes (:class:`FrameMessage`)
 ``P/records``       each verdict, decision and notice (:data:`ServerRecord`)
 ``P/status``        who has control, the robot's state, every client (:class:`Status`)
@@ -18,6 +20,11 @@ Keys, under a prefix (default ``commanding_sensors/<robot name>``):
 ``P/server``        the server's liveliness token
 ``P/clients/NAME``  each remote client's liveliness token (its presence)
 ==================  =========================================================
+
+A submission may go either way: as a query on ``P/rpc`` (its reply is the
+verdict) or published on ``P/submit`` (its answer comes on ``P/answers/NAME``,
+which costs about half as much as setting up a query; :class:`~.client.RemoteClient`
+does this).
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ from ..robot import BumperState, InfraredScan, RobotState, SonarScan
 from ..server import Control, Decision, Notice, ServerRecord
 
 __all__ = [
+    "Answer",
     "ClientInfo",
     "ClientName",
     "Connect",
@@ -103,6 +111,7 @@ class Keys:
             )
         self.prefix = prefix
         self.rpc = f"{prefix}/rpc"
+        self.submit = f"{prefix}/submit"
         self.frames = f"{prefix}/frames"
         self.records = f"{prefix}/records"
         self.status = f"{prefix}/status"
@@ -112,6 +121,9 @@ class Keys:
 
     def client(self, name: str) -> str:
         return f"{self.prefix}/clients/{name}"
+
+    def answers(self, name: str) -> str:
+        return f"{self.prefix}/answers/{name}"
 
     def client_of(self, key: str) -> str | None:
         """The client's name in a token's key, ``None`` if it is not one."""
@@ -277,6 +289,16 @@ class SnapshotReply(BaseModel):
     kind: Literal["snapshot"] = "snapshot"
     status: Status
     history: tuple[Decision, ...]
+
+
+class Answer(BaseModel):
+    """The answer to a published :class:`Submit` (on ``P/answers/NAME``): its
+    verdict, or why it was refused."""
+
+    model_config = _WIRE
+    kind: Literal["answer"] = "answer"
+    submission: SubmissionId
+    reply: Annotated[Verdict | Refusal, Field(discriminator="kind")]
 
 
 Reply = Annotated[
