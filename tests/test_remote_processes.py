@@ -143,3 +143,38 @@ def test_ten_remote_clients_in_ten_processes_run_experiment_1_to_success() -> No
     assert [c.name for c in roster[:2]] == ["Collision Avoidance", "Simple Navigation"]
     assert len(roster) == 10
     assert [p.returncode for p in peers] == [0] * 10
+
+
+def test_serve_prints_where_it_listens_and_watch_shows_the_server() -> None:
+    endpoint = free_endpoint()
+    world = ROOT / "examples" / "worlds" / "hallway.toml"
+    serve = subprocess.Popen(
+        [sys.executable, "-m", "commanding_sensors", "serve", "--world", str(world),
+         "--listen", endpoint],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert serve.stdout is not None
+        first = serve.stdout.readline()
+        assert first.startswith(f"serving commanding_sensors/sim on Zenoh at {endpoint}")
+        shown = subprocess.run(
+            [sys.executable, "-m", "commanding_sensors", "watch", "--connect", endpoint,
+             "--count", "1"],
+            cwd=ROOT, capture_output=True, text=True, timeout=WAIT,
+        )  # fmt: skip
+        assert shown.returncode == 0, shown.stderr
+        assert "commanding-sensors server commanding_sensors/sim" in shown.stdout
+        assert "control: nobody (idle)" in shown.stdout and "robot sim" in shown.stdout
+    finally:
+        serve.send_signal(signal.SIGINT)
+        serve.communicate(timeout=WAIT)
+    assert serve.returncode == 0
+
+
+def test_listening_off_loopback_needs_an_explicit_option() -> None:
+    refused = subprocess.run(
+        [sys.executable, "-m", "commanding_sensors", "serve", "--experiment", "experiment1",
+         "--listen", "tcp/0.0.0.0:7447"],
+        cwd=ROOT, capture_output=True, text=True, timeout=WAIT,
+    )  # fmt: skip
+    assert refused.returncode == 2 and "--any-interface" in refused.stderr
