@@ -695,14 +695,15 @@ class ServeBridge:
         virtual = clock.is_virtual(self._loop)
         notify = to_loop(self._loop, lambda _: self._reacted.set())
         async for frame in readings:
+            reactors = [name for name, remote in self.remote.items() if remote.reactor]
+            if reactors:  # expected before the frame goes out: a reaction may be quick
+                self._reacted.clear()
+                self._reactions.expect(frame.seq, reactors, lambda: notify(None))
             if self._listening["frames"]:
                 self._put(self._frames_out, encode(FrameMessage.of(frame)))
             self.publish_status()
-            reactors = [name for name, remote in self.remote.items() if remote.reactor]
             if not reactors:
                 continue
-            self._reacted.clear()
-            self._reactions.expect(frame.seq, reactors, lambda: notify(None))
             if virtual:
                 # The clock stands still while remote reactors think (lockstep).
                 self._reactions.wait_in_thread(self.react_timeout)

@@ -120,7 +120,9 @@ def _expect(reply: Reply, kind: type[BaseModel]) -> BaseModel:
 class RemoteSubscription:
     """An async iterator over the server's records, as they arrive on ``P/records``
     (bounded as a local subscription is: the oldest are dropped and counted in
-    ``dropped``).  It ends when closed or when the remote server is left."""
+    ``dropped``).  It ends when closed or when the remote server is left.  The
+    same queue as :class:`~commanding_sensors.handles.Subscription`, apart from it
+    because that one closes through a local server's port."""
 
     def __init__(self, remote: RemoteServer, size: int) -> None:
         self._remote = remote
