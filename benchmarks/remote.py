@@ -8,6 +8,8 @@
   process stamps each submission with ``time.perf_counter`` and the robot stamps
   each execute with it (the same monotonic clock in both processes on Linux);
   targets: remote p50 < 300 µs, p99 < 2 ms.
+- ``exit_trigger_to_stop_us``: from a remote ``emergency_exit(...).trigger()`` to
+  the robot's ``stop`` at the server (p50, p99, µs).
 - ``commands_per_s_10_remote``: verdicts per second for 10 remote clients in 10
   processes, each submitting one command at a time for ``LOAD_SECONDS``.
 - ``disconnect_after_kill_ms`` / ``disconnect_after_stop_ms``: from the signal
@@ -41,9 +43,11 @@ SUBMITS = 2000
 LOAD_CLIENTS = 10
 LOAD_SECONDS = 3.0
 TRIALS = 3
+EXITS = 200
 LEASE = 1.0
 
 # The remote side: "latency N" (N submits one at a time, their stamps printed),
+# "exit N" (N triggers of an emergency exit, each released, their stamps printed),
 # "load SECONDS START" (submits until SECONDS after the wall time START, the
 # count printed) or "idle" (waits to be killed or frozen).
 PEER = r"""
@@ -61,6 +65,13 @@ async def main(endpoint, name, mode, *rest):
             for _ in range(int(rest[0])):
                 stamps.append(time.perf_counter())
                 await client.submit(command)
+            print(json.dumps(stamps), flush=True)
+        elif mode == "exit":
+            panel, stamps = remote.emergency_exit("panel"), []
+            for _ in range(int(rest[0])):
+                stamps.append(time.perf_counter())
+                await panel.trigger("benchmark")
+                await panel.release()
             print(json.dumps(stamps), flush=True)
         elif mode == "load":
             await asyncio.sleep(max(0.0, float(rest[1]) - time.time()))
@@ -114,6 +125,13 @@ async def main() -> dict[str, object]:
         out, _ = await process.communicate()
         stamps = json.loads(out)
         remote_latency = [e - s for s, e in zip(stamps, executed, strict=True)]
+        # remote emergency exits
+        stopped: list[float] = []
+        robot.on_stop = lambda: stopped.append(time.perf_counter())
+        process = await peer(endpoint, "panel", "exit", str(EXITS))
+        out, _ = await process.communicate()
+        exit_latency = [e - s for s, e in zip(json.loads(out), stopped, strict=True)]
+        robot.on_stop = None
         # ten remote clients
         start_at = time.time() + 3.0
         loads = [
@@ -153,6 +171,7 @@ async def main() -> dict[str, object]:
         "submits": SUBMITS,
         "local_us": us(local_latency),
         "remote_us": us(remote_latency),
+        "exit_trigger_to_stop_us": us(exit_latency),
         "commands_per_s_10_remote": sum(counts) / LOAD_SECONDS,
         "disconnect_after_kill_ms": statistics.median(after["kill"]) * 1e3,
         "disconnect_after_stop_ms": statistics.median(after["stop"]) * 1e3,
