@@ -148,12 +148,14 @@ async def test_unknown_clients_and_malformed_payloads_are_refused_not_raised() -
         # a name without a liveliness token cannot connect
         no_token = decode_reply(await raw_query(remote, b'{"op": "connect", "client": "ghost"}'))
         assert no_token.kind == "refusal" and "liveliness token" in no_token.reason
+        remote.session.put(remote.keys.submit, b'{"op": "submit"}')  # published: no answer
+        await until(lambda: bridge.refusals >= 5, "the published one refused")
         teleop = await remote.connect("teleop")
         with pytest.raises(RemoteRefused, match="at most 1 m/s"):
             await teleop.submit(Command.go_forward(5.0))
         with pytest.raises(RemoteRefused, match="already connected"):
             await remote.connect("teleop")
-        assert bridge.refusals >= 5 and server.running
+        assert bridge.refusals >= 6 and server.running
         assert robot.executed == []
         assert (await teleop.submit(Command.stop())).outcome is Outcome.ACCEPTED
 
