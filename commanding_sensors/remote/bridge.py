@@ -48,6 +48,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
+import itertools
 import logging
 import threading
 from collections import OrderedDict
@@ -60,8 +61,8 @@ from pydantic import BaseModel
 from .. import clock
 from ..commands import Verdict
 from ..errors import CommandingSensorsError
-from ..robot import RobotError
-from ..server import Client, Notice, Server, ServerRecord
+from ..robot import CommandOutOfLimits, RobotError
+from ..server import Client, ClientLimitExceeded, Lock, LockError, Notice, Server, ServerRecord
 from .session import (
     DEFAULT_ENDPOINT,
     ZenohSettings,
@@ -80,9 +81,14 @@ from .wire import (
     ExitReply,
     FrameMessage,
     Keys,
+    LockReply,
+    LockRequest,
     Reacted,
     Refusal,
+    Refused,
     Release,
+    ReleaseControl,
+    RenewLock,
     Request,
     SetPriority,
     Snapshot,
@@ -90,6 +96,7 @@ from .wire import (
     Status,
     Submit,
     Trigger,
+    Unlock,
     WireError,
     Withdraw,
     decode,
@@ -109,9 +116,25 @@ SESSION_EXIT = "zenoh"
 
 _STATUS_EVENTS = frozenset(
     {"connect", "disconnect", "priority", "control", "idle", "lock", "unlock", "emergency",
-     "release", "stop"}
+     "release", "stop", "hold", "hold-end"}
 )  # fmt: skip
 _STATUS_EVERY = 0.1  # s of loop time: the most often a verdict republishes the status
+_LOCKS_PER_CLIENT = 8  # a remote client's locks at most (bounded memory)
+_TYPED: tuple[tuple[type[Exception], Refused], ...] = (
+    (ClientLimitExceeded, "ClientLimitExceeded"),  # first: it is a CommandOutOfLimits too
+    (CommandOutOfLimits, "CommandOutOfLimits"),
+    (LockError, "LockError"),
+)
+"""The library's errors a refusal names, so the remote side raises the same class."""
+
+
+def _refusal(op: str, error: Exception) -> Refusal:
+    """The refusal that stands for ``error``: its message, and its class if a
+    local client would catch that class."""
+    for kind, name in _TYPED:
+        if isinstance(error, kind):
+            return Refusal(op=op, reason=str(error), error=name)
+    return Refusal(op=op, reason=str(error))
 
 
 def _reply(query: zenoh.Query, key: str, message: BaseModel) -> None:
@@ -250,6 +273,10 @@ class ServeBridge:
         self.duplicates = 0
         """Submissions seen again (retries), answered with the first one's verdict."""
         self._dedup: OrderedDict[tuple[str, str], _Entry] = OrderedDict()
+        self._locks: dict[int, Lock] = {}
+        """The remote clients' locks, by the number the bridge gave each; a lock's
+        ``owner`` is its client's name."""
+        self._lock_ids = itertools.count(1)
         self._reactions = _Reactions()
         self._reacted = asyncio.Event()
         self._connected = asyncio.Event()
@@ -340,6 +367,9 @@ class ServeBridge:
         self._closing = True
         for name in list(self.remote):
             self._disconnect(name, "the bridge is closing")
+        for lock in self._locks.values():  # nobody can renew them any more
+            lock.release()
+        self._locks.clear()
         self._records.close()
         if self._readings is not None:
             self._readings.close()
@@ -457,6 +487,13 @@ class ServeBridge:
             remote.client.disconnect()  # its refusals go out by session.put
             undeclare(remote.answers)
             self._reactions.forget(name)
+            for number, lock in list(self._locks.items()):
+                if lock.owner == name and lock.timeout is None:
+                    lock.release()  # a plain lock goes with its owner
+                    del self._locks[number]
+            # its heartbeat locks stay: nobody renews them, so they engage (a
+            # dead-man button let go); the same name connecting again may take
+            # them back (see _lock)
 
     def _published(self, request: Submit) -> None:
         """A published submission, on the loop: answered on ``P/answers/NAME``."""
@@ -469,7 +506,7 @@ class ServeBridge:
                 self._submit(request, answer)
         except (CommandingSensorsError, ValueError, TypeError, KeyError) as error:
             self.refusals += 1
-            answer(Refusal(op="submit", reason=str(error)))
+            answer(_refusal("submit", error))
         except Exception as error:
             logger.exception("a submission failed")
             answer(Refusal(op="submit", reason=f"the server failed: {error!r}"))
@@ -490,9 +527,12 @@ class ServeBridge:
         except zenoh.ZError as error:
             logger.debug("an answer was not sent: %s", error)
 
-    def _refuse(self, query: zenoh.Query, op: str, reason: str) -> None:
+    def _refuse(self, query: zenoh.Query, op: str, reason: str | Exception) -> None:
         self.refusals += 1
-        _reply(query, self.keys.rpc, Refusal(op=op, reason=reason))
+        refusal = (
+            _refusal(op, reason) if isinstance(reason, Exception) else Refusal(op=op, reason=reason)
+        )
+        _reply(query, self.keys.rpc, refusal)
 
     def _handle(self, request: Request, query: zenoh.Query) -> None:
         """Carry out one request; whatever goes wrong is a refusal, never a raise."""
@@ -510,7 +550,7 @@ class ServeBridge:
             else:
                 _reply(query, self.keys.rpc, self._answer(request))
         except (CommandingSensorsError, ValueError, TypeError, KeyError) as error:
-            self._refuse(query, request.op, str(error))
+            self._refuse(query, request.op, error)
         except Exception as error:
             logger.exception("a %s request failed", request.op)
             self._refuse(query, request.op, f"the server failed: {error!r}")
@@ -539,7 +579,9 @@ class ServeBridge:
             answer(Refusal(op="submit", reason=why))
             return
         client = self.remote[request.client].client
-        future = client.submit_nowait(request.command, priority=request.priority)
+        future = client.submit_nowait(
+            request.command, priority=request.priority, release=request.release
+        )
         self._dedup[key] = _Entry(future, answer)
         while len(self._dedup) > self.dedup_size:
             self._dedup.popitem(last=False)
@@ -553,7 +595,10 @@ class ServeBridge:
             exit = server.emergency_exit(request.exit)
             exit.release()
             return ExitReply(exit=exit.name, triggered=exit.triggered, count=exit.count)
-        assert isinstance(request, Withdraw | SetPriority | Disconnect)
+        assert isinstance(
+            request, Withdraw | SetPriority | ReleaseControl | LockRequest | RenewLock | Unlock
+            | Disconnect
+        )  # fmt: skip
         why = self._unknown(request.client)
         if why is not None and not (
             isinstance(request, Disconnect) and request.client in self.remote
@@ -567,8 +612,56 @@ class ServeBridge:
         if isinstance(request, SetPriority):
             server.set_priority(request.client, request.priority)
             return Done(op="priority", detail=str(request.priority))
+        if isinstance(request, ReleaseControl):
+            self.remote[request.client].client.release()
+            return Done(op="release-control")
+        if isinstance(request, LockRequest):
+            return self._lock(request)
+        if isinstance(request, RenewLock | Unlock):
+            lock = self._locks.get(request.lock)
+            if lock is None or lock.owner != request.client:
+                return Refusal(
+                    op=request.op,
+                    reason=f"client {request.client!r} holds no lock {request.lock}",
+                    error="LockError",
+                )
+            if isinstance(request, RenewLock):
+                lock.renew()
+                return self._lock_reply(request.lock, lock)
+            lock.release()
+            del self._locks[request.lock]
+            return self._lock_reply(request.lock, lock, released=True)
         self._disconnect(request.client, "it asked to")
         return Done(op="disconnect")
+
+    def _lock(self, request: LockRequest) -> BaseModel:
+        """A lock for a remote client; a heartbeat lock it left behind when it was
+        last connected (same priority, same timeout) is handed back, not doubled."""
+        mine = [(n, lock) for n, lock in self._locks.items() if lock.owner == request.client]
+        for number, lock in mine:
+            if lock.priority == request.priority and lock.timeout == request.timeout:
+                return self._lock_reply(number, lock)
+        if len(mine) >= _LOCKS_PER_CLIENT:
+            return Refusal(
+                op="lock",
+                reason=f"client {request.client!r} holds {_LOCKS_PER_CLIENT} locks already",
+                error="LockError",
+            )
+        lock = self.server.lock(request.priority, request.client, timeout=request.timeout)
+        number = next(self._lock_ids)
+        self._locks[number] = lock
+        return self._lock_reply(number, lock)
+
+    @staticmethod
+    def _lock_reply(number: int, lock: Lock, *, released: bool = False) -> LockReply:
+        return LockReply(
+            lock=number,
+            priority=lock.priority,
+            owner=lock.owner,
+            timeout=lock.timeout,
+            engaged=lock.engaged,
+            released=released,
+        )
 
     async def _connect(self, request: Connect, query: zenoh.Query) -> None:
         name = request.client
@@ -581,9 +674,16 @@ class ServeBridge:
             if len(self.remote) >= self.max_clients:
                 self._refuse(query, "connect", f"too many remote clients ({self.max_clients})")
                 return
-            client = self.server.connect(name, request.priority)
+            client = self.server.connect(
+                name,
+                request.priority,
+                hold=request.hold,
+                max_speed=request.max_speed,
+                max_turn_rate=request.max_turn_rate,
+                clamp=request.clamp,
+            )
         except (CommandingSensorsError, ValueError) as error:
-            self._refuse(query, "connect", str(error))
+            self._refuse(query, "connect", error)
             return
         self.present.add(name)
         answers = self.session.declare_publisher(
@@ -592,8 +692,16 @@ class ServeBridge:
         self.remote[name] = _Remote(client, request.reactor, answers)
         self._connected.set()
         logger.info("remote client %s: client %d (priority %d)", name, client.id, client.priority)
-        _reply(query, self.keys.rpc, Connected(client=name, client_id=client.id,
-                                               priority=client.priority))  # fmt: skip
+        connected = Connected(
+            client=name,
+            client_id=client.id,
+            priority=client.priority,
+            hold=client.hold,
+            max_speed=client.max_speed,
+            max_turn_rate=client.max_turn_rate,
+            clamp=client.clamp,
+        )
+        _reply(query, self.keys.rpc, connected)
 
     async def _confirm_presence(self, name: str) -> bool:
         """Ask Zenoh whether ``name``'s token exists (its announcement may still be
@@ -659,6 +767,8 @@ class ServeBridge:
                     accepted=c.accepted,
                     rejected=c.rejected,
                     remote=c.name in self.remote,
+                    hold=c.hold,
+                    holding=c.holding,
                 )
                 for c in server.clients
             ),

@@ -37,13 +37,21 @@ from collections.abc import Callable
 from typing import TypeVar, cast
 
 import zenoh
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
 from ..commands import Command, Verdict
-from ..errors import CommandingSensorsError
+from ..errors import CommandingSensorsError, explain
 from ..frames import Frame, Reactor, Status, notify_attached, notify_detached, status_of
-from ..robot import RobotState
-from ..server import ClientDisconnected, Control, Decision, Notice, ServerRecord
+from ..robot import CommandOutOfLimits, RobotState
+from ..server import (
+    ClientDisconnected,
+    ClientLimitExceeded,
+    Control,
+    Decision,
+    LockError,
+    Notice,
+    ServerRecord,
+)
 from . import wire
 from .session import (
     DEFAULT_ENDPOINT,
@@ -63,15 +71,20 @@ from .wire import (
     ExitReply,
     FrameMessage,
     Keys,
+    LockReply,
+    LockRequest,
     Reacted,
     Refusal,
     Release,
+    ReleaseControl,
+    RenewLock,
     Reply,
     SetPriority,
     Snapshot,
     SnapshotReply,
     Submit,
     Trigger,
+    Unlock,
     WireError,
     Withdraw,
     decode,
@@ -85,6 +98,10 @@ __all__ = [
     "RemoteClient",
     "RemoteExit",
     "RemoteHub",
+    "RemoteLimitExceeded",
+    "RemoteLock",
+    "RemoteLockError",
+    "RemoteOutOfLimits",
     "RemoteRefused",
     "RemoteServer",
     "RemoteSubscription",
@@ -95,6 +112,36 @@ logger = logging.getLogger("commanding_sensors.remote")
 
 class RemoteRefused(CommandingSensorsError, RuntimeError):
     """The server refused a request; the message is its reason."""
+
+
+class RemoteLimitExceeded(RemoteRefused, ClientLimitExceeded):
+    """A command over its client's own limits, refused at the server: the same
+    class (and the same message) as a local client gets at ``submit``."""
+
+
+class RemoteOutOfLimits(RemoteRefused, CommandOutOfLimits):
+    """A command beyond the robot's limits, refused at the server (the local
+    client's :class:`~commanding_sensors.robot.CommandOutOfLimits`, same message)."""
+
+
+class RemoteLockError(RemoteRefused, LockError):
+    """A lock request the server refused (the local :class:`LockError`)."""
+
+
+_REFUSED: dict[str, type[RemoteRefused]] = {
+    "ClientLimitExceeded": RemoteLimitExceeded,
+    "CommandOutOfLimits": RemoteOutOfLimits,
+    "LockError": RemoteLockError,
+}
+
+
+def refused(refusal: Refusal) -> RemoteRefused:
+    """The exception a refusal stands for: the local class's remote twin with the
+    server's message word for word, else :class:`RemoteRefused` ``op: reason``."""
+    kind = _REFUSED.get(refusal.error)
+    if kind is not None:
+        return kind(refusal.reason)
+    return RemoteRefused(f"{refusal.op}: {refusal.reason}")
 
 
 Returned = Reply | Exception | None
@@ -111,7 +158,7 @@ def _settle(future: asyncio.Future[Returned], answer: Returned) -> None:
 
 def _expect(reply: Reply, kind: type[BaseModel]) -> BaseModel:
     if isinstance(reply, Refusal):
-        raise RemoteRefused(f"{reply.op}: {reply.reason}")
+        raise refused(reply)
     if not isinstance(reply, kind):
         raise RemoteError(f"expected a {kind.__name__} reply, got {reply!r}")
     return reply
@@ -205,7 +252,7 @@ class _Submission:
         if isinstance(reply, Verdict):
             self.future.set_result(reply)
         else:
-            self.future.set_exception(RemoteRefused(f"submit: {reply.reason}"))
+            self.future.set_exception(refused(reply))
 
     def _settled(self, future: asyncio.Future[Verdict]) -> None:
         if self.timer is not None:
@@ -225,16 +272,21 @@ class RemoteClient:
     def __init__(
         self,
         remote: RemoteServer,
-        name: str,
-        id: int,
-        priority: int,
+        connected: Connected,
         token: zenoh.LivelinessToken,
         answers: object,
     ) -> None:
         self.remote = remote
-        self.name = name
-        self.id = id
-        self._priority = priority
+        self.name = connected.client
+        self.id = connected.client_id
+        self._priority = connected.priority
+        self.hold = connected.hold
+        """Seconds it keeps control after each accepted command (as the server set it)."""
+        self.max_speed = connected.max_speed
+        self.max_turn_rate = connected.max_turn_rate
+        self.clamp = connected.clamp
+        self.holding = False
+        """Whether its control hold is active, as of the server's last status."""
         self._token: zenoh.LivelinessToken | None = token
         self._answers = answers  # the subscriber to P/answers/NAME
         self._pending: dict[str, _Submission] = {}
@@ -253,11 +305,20 @@ class RemoteClient:
         return f"RemoteClient({self.name!r}, id={self.id}, priority={self.priority})"
 
     def submit_nowait(
-        self, command: Command, *, priority: int | None = None, frame: int | None = None
+        self,
+        command: Command,
+        *,
+        priority: int | None = None,
+        release: bool = False,
+        frame: int | None = None,
     ) -> asyncio.Future[Verdict]:
         """Submit ``command`` and return at once a future of its verdict.
         Cancelling the future before its decision withdraws the command.
-        ``frame``: the sequence number of the frame it reacts to (a reactor's)."""
+        ``release``: its answer ends this client's control hold.  ``frame``: the
+        sequence number of the frame it reacts to (a reactor's).  A command over
+        this client's limits (or the robot's) fails with
+        :class:`RemoteLimitExceeded` (:class:`RemoteOutOfLimits`), the local
+        error's class, when its answer comes."""
         if not isinstance(command, Command):
             raise TypeError(f"command: expected a Command, got {command!r}")
         if not self.connected:
@@ -268,13 +329,33 @@ class RemoteClient:
             command=command,
             priority=priority,
             frame=frame,
+            release=release,
         )
         return _Submission(self, request).future
 
-    async def submit(self, command: Command, *, priority: int | None = None) -> Verdict:
+    async def submit(
+        self, command: Command, *, priority: int | None = None, release: bool = False
+    ) -> Verdict:
         """Submit ``command`` and wait for its verdict (cancelled before its
-        decision, the command is withdrawn)."""
-        return await self.submit_nowait(command, priority=priority)
+        decision, the command is withdrawn).  ``release``: let the control hold go
+        once it is answered (``submit(Command.stop(), release=True)``)."""
+        return await self.submit_nowait(command, priority=priority, release=release)
+
+    async def release(self) -> None:
+        """Let this client's control hold go now (awaited: it crosses the network)."""
+        if not self.connected:
+            raise ClientDisconnected(f"client {self.name!r} is disconnected")
+        _expect(await self.remote._request(ReleaseControl(client=self.name)), Done)
+        self.holding = False
+
+    async def lock(
+        self,
+        priority: int,
+        *,
+        timeout: float | None = None,  # noqa: ASYNC109 (the lock's heartbeat, not the call's)
+    ) -> RemoteLock:
+        """A lock at ``priority`` owned by this client (see :meth:`RemoteServer.lock`)."""
+        return await self.remote.lock(priority, self.name, timeout=timeout)
 
     def reacted(self, frame: int) -> None:
         """Tell the server this client has no command for frame ``frame`` (so it
@@ -320,6 +401,45 @@ class RemoteClient:
     @property
     def history(self) -> tuple[Decision, ...]:
         return self.remote.history
+
+
+class RemoteLock:
+    """A lock at a remote server (from :meth:`RemoteServer.lock`), owned by one of
+    this process's clients: while engaged it refuses every command of lower
+    priority.  A heartbeat lock (``timeout``) is engaged whenever :meth:`renew`
+    was not called within ``timeout``; ``engaged`` is as of the last reply."""
+
+    def __init__(self, remote: RemoteServer, reply: LockReply) -> None:
+        self.remote = remote
+        self.id = reply.lock
+        self.priority = reply.priority
+        self.owner = reply.owner
+        self.timeout = reply.timeout
+        self.engaged = reply.engaged
+        self.released = reply.released
+
+    def __repr__(self) -> str:
+        return f"RemoteLock({self.id}, priority={self.priority}, owner={self.owner!r})"
+
+    async def renew(self) -> None:
+        """The heartbeat: released for the next ``timeout`` seconds
+        (:class:`RemoteLockError` for a plain lock, or one released)."""
+        self._note(await self.remote._request(RenewLock(client=self.owner, lock=self.id)))
+
+    async def release(self) -> None:
+        """Remove the lock for good (once released, nothing more is sent)."""
+        if not self.released:
+            self._note(await self.remote._request(Unlock(client=self.owner, lock=self.id)))
+
+    def _note(self, reply: Reply) -> None:
+        lock = cast(LockReply, _expect(reply, LockReply))
+        self.engaged, self.released = lock.engaged, lock.released
+
+    async def __aenter__(self) -> RemoteLock:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.release()
 
 
 class RemoteExit:
@@ -544,6 +664,7 @@ class RemoteServer:
             client = self._clients.get(info.name)
             if client is not None:
                 client._priority = info.priority
+                client.holding = info.holding
                 client.accepted, client.rejected = info.accepted, info.rejected
 
     def _server_presence(self, there: bool) -> None:
@@ -555,11 +676,36 @@ class RemoteServer:
 
     # ------------------------------------------------------------------ the interface
 
-    async def connect(self, name: str, priority: int = 5, *, reactor: bool = False) -> RemoteClient:
+    async def connect(
+        self,
+        name: str,
+        priority: int = 5,
+        *,
+        reactor: bool = False,
+        hold: float | None = None,
+        max_speed: float | None = None,
+        max_turn_rate: float | None = None,
+        clamp: bool = False,
+    ) -> RemoteClient:
         """Connect a client under a unique ``name``: declare its liveliness token,
-        then ask the server.  :class:`RemoteRefused` says why the server would not
-        (a name taken, a bad priority, no presence seen)."""
-        request = Connect(client=name, priority=priority, reactor=reactor)
+        then ask the server.  ``hold``, ``max_speed``, ``max_turn_rate`` and
+        ``clamp`` are its stream settings, as ``Server.connect`` takes them
+        (``hold`` ``None``: the server's default).  A bad value raises
+        :class:`~.wire.WireError` here, naming the field and the value, before
+        anything is sent; :class:`RemoteRefused` says why the server would not
+        (a name taken, a bad value, no presence seen)."""
+        try:
+            request = Connect(
+                client=name,
+                priority=priority,
+                reactor=reactor,
+                hold=hold,
+                max_speed=max_speed,
+                max_turn_rate=max_turn_rate,
+                clamp=clamp,
+            )
+        except ValidationError as error:
+            raise WireError(explain("connect", error, whole_path=True)) from None
         if request.client in self._answering:
             raise RemoteRefused(f"connect: a client named {name!r} is already connected from here")
         # Where its answers come, then its presence, then the request.
@@ -577,9 +723,7 @@ class RemoteServer:
         except BaseException:
             undeclare(token, answers)
             raise
-        client = RemoteClient(
-            self, connected.client, connected.client_id, connected.priority, token, answers
-        )
+        client = RemoteClient(self, connected, token, answers)
         self._clients[client.name] = client
         self._answering[client.name] = client
         return client
@@ -604,6 +748,26 @@ class RemoteServer:
         _expect(reply, Done)
         if client is not None:
             client.disconnect()
+
+    async def lock(
+        self,
+        priority: int,
+        owner: str,
+        *,
+        timeout: float | None = None,  # noqa: ASYNC109 (the lock's heartbeat, not the call's)
+    ) -> RemoteLock:
+        """Engage a lock at ``priority``: every command of lower priority is refused
+        until it is released (with a ``timeout``: a heartbeat lock, engaged now and
+        whenever not renewed within ``timeout`` s).  ``owner`` is one of this
+        process's connected clients: the server checks it as it checks a
+        submission.  When the owner leaves, a plain lock is released with it; a
+        heartbeat lock stays and engages (nobody renews it), and the owner's name
+        connecting again gets it back by asking for the same priority and timeout."""
+        try:
+            request = LockRequest(client=owner, priority=priority, timeout=timeout)
+        except ValidationError as error:
+            raise WireError(explain("lock", error, whole_path=True)) from None
+        return RemoteLock(self, cast(LockReply, _expect(await self._request(request), LockReply)))
 
     def emergency_exit(self, name: str) -> RemoteExit:
         """The remote server's emergency exit called ``name``."""

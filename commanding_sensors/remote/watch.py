@@ -1,6 +1,7 @@
 """``python -m commanding_sensors watch``: a live terminal view of a server on
 Zenoh: who has control and since when, the robot's state, each client's
-priority and counts, and the stream of decisions.
+priority, control hold (and whether it is active) and counts, and the stream of
+decisions.
 
 :func:`render` is a pure function of what the server published (a test calls it
 directly); :func:`watch` redraws it every ``interval`` seconds.
@@ -16,11 +17,19 @@ from typing import TextIO
 
 from ..server import Decision, Notice
 from .client import RemoteServer
-from .wire import Status
+from .wire import ClientInfo, Status
 
 __all__ = ["render", "watch"]
 
 CLEAR = "\x1b[H\x1b[2J"
+
+
+def _hold(client: ClientInfo) -> str:
+    """A client's control hold: ``-`` (none), ``0.3 s``, ``0.3 s active``."""
+    if client.hold == 0:
+        return "-"
+    text = "until released" if client.hold == float("inf") else f"{client.hold:g} s"
+    return text + (" active" if client.holding else "")
 
 
 def _decision_line(decision: Decision) -> str:
@@ -69,13 +78,15 @@ def render(
     )
     lines.append(f"{status.decisions} decisions, {status.pending} pending")
     lines.append("")
-    lines.append(f"{'id':>3}  {'client':<24} {'prio':>4} {'accepted':>9} {'rejected':>9}  where")
+    lines.append(
+        f"{'id':>3}  {'client':<24} {'prio':>4} {'accepted':>9} {'rejected':>9}  {'hold':<21} where"
+    )
     for client in sorted(status.clients, key=lambda c: c.id):
         where = "remote" if client.remote else "local"
         mark = "*" if control is not None and control.client_id == client.id else " "
         lines.append(
             f"{client.id:>3}{mark} {client.name:<24} {client.priority:>4} {client.accepted:>9}"
-            f" {client.rejected:>9}  {where}"
+            f" {client.rejected:>9}  {_hold(client):<21} {where}"
         )
     lines.append("")
     lines.append("decisions (newest last):")

@@ -51,9 +51,14 @@ __all__ = [
     "ExitReply",
     "FrameMessage",
     "Keys",
+    "LockReply",
+    "LockRequest",
     "Reacted",
     "Refusal",
+    "Refused",
     "Release",
+    "ReleaseControl",
+    "RenewLock",
     "Reply",
     "Request",
     "SetPriority",
@@ -62,6 +67,7 @@ __all__ = [
     "Status",
     "Submit",
     "Trigger",
+    "Unlock",
     "WireError",
     "Withdraw",
     "decode",
@@ -80,6 +86,16 @@ def _key_chunk(text: str) -> str:
         raise ValueError("may not contain '/', '*', '$', '?', '#' or control characters")
     return text
 
+
+Hold = Annotated[float, Field(ge=0.0, allow_inf_nan=True, strict=True)]
+"""A control hold in seconds (0: none; ``inf``: until released), as ``Server.connect``
+takes it."""
+
+Limit = Annotated[float, Field(gt=0.0, allow_inf_nan=False, strict=True)]
+"""A client's limit: ``max_speed`` (m/s) or ``max_turn_rate`` (rad/s)."""
+
+LockTimeout = Annotated[float, Field(gt=0.0, allow_inf_nan=False, strict=True)]
+"""A heartbeat lock's timeout (s)."""
 
 ClientName = Annotated[str, Field(min_length=1, max_length=64), AfterValidator(_key_chunk)]
 """A remote client's name: one chunk of its liveliness token's key."""
@@ -137,17 +153,24 @@ class Keys:
 class Connect(BaseModel):
     """Connect ``client`` (it must hold its liveliness token already).  A
     ``reactor`` reacts to every frame: the server waits for its reaction (a
-    submission or a :class:`Reacted`) before deciding, as the hub does locally."""
+    submission or a :class:`Reacted`) before deciding, as the hub does locally.
+    ``hold``, ``max_speed``, ``max_turn_rate`` and ``clamp``: its stream settings,
+    as ``Server.connect`` takes them (``hold`` ``None``: the server's default)."""
 
     model_config = _WIRE
     op: Literal["connect"] = "connect"
     client: ClientName
     priority: Priority = 5
     reactor: bool = False
+    hold: Hold | None = None
+    max_speed: Limit | None = None
+    max_turn_rate: Limit | None = None
+    clamp: bool = Field(False, strict=True)
 
 
 class Submit(BaseModel):
-    """Submit ``command`` for ``client``; ``frame``: the frame it reacts to."""
+    """Submit ``command`` for ``client``; ``frame``: the frame it reacts to;
+    ``release``: its answer ends the client's control hold."""
 
     model_config = _WIRE
     op: Literal["submit"] = "submit"
@@ -156,6 +179,7 @@ class Submit(BaseModel):
     command: CommandField
     priority: Priority | None = None
     frame: int | None = None
+    release: bool = Field(False, strict=True)
 
 
 class Withdraw(BaseModel):
@@ -172,6 +196,43 @@ class SetPriority(BaseModel):
     op: Literal["priority"] = "priority"
     client: ClientName
     priority: Priority
+
+
+class ReleaseControl(BaseModel):
+    """``client`` lets its control hold go now."""
+
+    model_config = _WIRE
+    op: Literal["release-control"] = "release-control"
+    client: ClientName
+
+
+class LockRequest(BaseModel):
+    """Engage a lock at ``priority`` owned by ``client`` (a heartbeat lock with a
+    ``timeout``); the reply is a :class:`LockReply`."""
+
+    model_config = _WIRE
+    op: Literal["lock"] = "lock"
+    client: ClientName
+    priority: Priority
+    timeout: LockTimeout | None = None
+
+
+class RenewLock(BaseModel):
+    """The heartbeat of ``client``'s heartbeat lock ``lock``."""
+
+    model_config = _WIRE
+    op: Literal["renew"] = "renew"
+    client: ClientName
+    lock: int
+
+
+class Unlock(BaseModel):
+    """Release ``client``'s lock ``lock`` for good."""
+
+    model_config = _WIRE
+    op: Literal["unlock"] = "unlock"
+    client: ClientName
+    lock: int
 
 
 class Disconnect(BaseModel):
@@ -203,7 +264,18 @@ class Snapshot(BaseModel):
 
 
 Request = Annotated[
-    Connect | Submit | Withdraw | SetPriority | Disconnect | Trigger | Release | Snapshot,
+    Connect
+    | Submit
+    | Withdraw
+    | SetPriority
+    | ReleaseControl
+    | LockRequest
+    | RenewLock
+    | Unlock
+    | Disconnect
+    | Trigger
+    | Release
+    | Snapshot,
     Field(discriminator="op"),
 ]
 
@@ -225,16 +297,41 @@ class Connected(BaseModel):
     client: str
     client_id: int
     priority: Priority
+    hold: float = 0.0
+    max_speed: float | None = None
+    max_turn_rate: float | None = None
+    clamp: bool = False
+
+
+Refused = Literal["", "ClientLimitExceeded", "CommandOutOfLimits", "LockError"]
+"""The library's error a refusal stands for (``""``: none of these), so that the
+remote side raises the same class as a local client would."""
 
 
 class Refusal(BaseModel):
     """The request was not carried out; ``reason`` says why (an unknown client, a
-    malformed payload, a command beyond the robot's limits, a stopped server)."""
+    malformed payload, a command beyond the robot's or its client's limits, a
+    stopped server).  ``error``: the class of the server's error, when it is one a
+    local client would have caught (``reason`` is then its message, word for word)."""
 
     model_config = _WIRE
     kind: Literal["refusal"] = "refusal"
     op: str
     reason: str
+    error: Refused = ""
+
+
+class LockReply(BaseModel):
+    """A lock after it was engaged, renewed or released."""
+
+    model_config = _WIRE
+    kind: Literal["lock"] = "lock"
+    lock: int
+    priority: Priority
+    owner: str
+    timeout: float | None
+    engaged: bool
+    released: bool = False
 
 
 class Done(BaseModel):
@@ -257,7 +354,8 @@ class ExitReply(BaseModel):
 
 
 class ClientInfo(BaseModel):
-    """One client as the server sees it."""
+    """One client as the server sees it; ``hold``: its control hold (s),
+    ``holding``: whether that hold is active now."""
 
     model_config = _WIRE
     name: str
@@ -266,6 +364,8 @@ class ClientInfo(BaseModel):
     accepted: int
     rejected: int
     remote: bool
+    hold: float = 0.0
+    holding: bool = False
 
 
 class Status(BaseModel):
@@ -302,7 +402,8 @@ class Answer(BaseModel):
 
 
 Reply = Annotated[
-    Connected | Verdict | Refusal | Done | ExitReply | SnapshotReply, Field(discriminator="kind")
+    Connected | Verdict | Refusal | Done | ExitReply | LockReply | SnapshotReply,
+    Field(discriminator="kind"),
 ]
 
 
