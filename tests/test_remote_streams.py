@@ -12,20 +12,25 @@ import math
 import re
 
 import pytest
-from test_remote import WAIT, raw_query, served, until
+from test_remote import WAIT, free_endpoint, raw_query, served, until
 
 from commanding_sensors import Command, Outcome
 from commanding_sensors.remote import (
     RemoteLimitExceeded,
     RemoteLockError,
     RemoteRefused,
+    RemoteServer,
+    ServeBridge,
     WireError,
+    ZenohSettings,
 )
 from commanding_sensors.remote.watch import render, watch
 from commanding_sensors.remote.wire import decode_reply
 from commanding_sensors.robot import CommandOutOfLimits
 from commanding_sensors.server import ClientLimitExceeded, LockError, Notice
 from commanding_sensors.testing import RecordingRobot
+from commanding_sensors.tooling.serve import serve_experiment, world_experiment
+from examples import experiment1
 
 TELEOP = Command.go_forward(0.2)
 NAVIGATE = Command.go_forward(0.5)
@@ -194,3 +199,24 @@ async def test_a_remote_heartbeat_lock_engages_on_silence_and_renew_releases_it(
         assert (await local.submit(NAVIGATE)).outcome is Outcome.ACCEPTED
         await (await joystick.lock(3, timeout=WAIT)).release()  # the deadman's, taken back
         assert not bridge._locks
+
+
+async def test_serve_gives_its_default_hold_to_remote_clients_connected_without_one() -> None:
+    endpoint = free_endpoint()
+    holds: list[tuple[float, float]] = []
+
+    async def ready(bridge: ServeBridge) -> None:
+        async with RemoteServer(settings=ZenohSettings(connect=(endpoint,))) as remote:
+            default = await remote.connect("default")
+            own = await remote.connect("own", hold=0.0)
+            holds.append((default.hold, own.hold))
+
+    result = await serve_experiment(
+        world_experiment(experiment1.WORLD),
+        ZenohSettings(listen=(endpoint,)),
+        duration=0.1,
+        trace=False,
+        on_ready=ready,
+        default_hold=0.5,
+    )
+    assert result is None and holds == [(0.5, 0.0)]

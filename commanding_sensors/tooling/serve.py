@@ -6,6 +6,7 @@ Zenoh, and a live view of one.
     python -m commanding_sensors serve --experiment experiment1 [--remote-only]
         [--wait-for N] [--fast] [--listen tcp/127.0.0.1:7447] [--any-interface]
         [--prefix P] [--lease S] [--zenoh-config FILE] [--robot sim|serial:PORT]
+        [--default-hold S]
     python -m commanding_sensors serve --world FILE     # a world, no clients of its own
     python -m commanding_sensors watch [PREFIX] [--connect ENDPOINT]
 
@@ -79,12 +80,15 @@ async def serve_experiment(
     trace: bool = True,
     on_ready: OnReady | None = None,
     react_timeout: float = 0.05,
+    default_hold: float = 0.0,
 ) -> runner.RunResult | None:
     """Run ``experiment`` with its server on Zenoh; its result (``None`` if not
     ``trace``: a long serve keeps no records).  ``on_ready(bridge)`` is awaited
     once the bridge listens, before the robot's clock starts (to wait for remote
     clients).  On a virtual-time loop the run is in lockstep with its remote
-    reactors (see :mod:`commanding_sensors.remote.bridge`)."""
+    reactors (see :mod:`commanding_sensors.remote.bridge`).  ``default_hold``: the
+    server's control hold (s) for every client, local or remote, connected without
+    one (0: the paper's rule)."""
     from ..remote import ServeBridge
 
     world = World.from_toml(experiment.world)
@@ -112,7 +116,9 @@ async def serve_experiment(
     async with contextlib.AsyncExitStack() as stack:
         await stack.enter_async_context(sim if kind == "sim" else low_level)  # type: ignore[arg-type]
         tasks = await stack.enter_async_context(asyncio.TaskGroup())
-        server = await stack.enter_async_context(Server(tracing or low_level, seed=seed))
+        server = await stack.enter_async_context(
+            Server(tracing or low_level, seed=seed, default_hold=default_hold)
+        )
         if trace:
             tasks.create_task(runner._collect(server.subscribe(), records), name="trace-collector")
         bridge = await stack.enter_async_context(
@@ -209,6 +215,13 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
         "--fast", action="store_true", help="virtual time, in lockstep with remote reactors"
     )
     sv.add_argument("--trace", type=Path, default=None, help="write the run's trace here")
+    sv.add_argument(
+        "--default-hold",
+        type=runner.positive_seconds,
+        default=0.0,
+        metavar="S",
+        help="control hold of clients connected without one (default 0: the paper's rule)",
+    )
     _zenoh_options(sv, listen=True)
     sv.set_defaults(handler=serve_main)
     wt = commands.add_parser("watch", help="a live view of a server on Zenoh")
@@ -277,6 +290,7 @@ def serve_main(args: argparse.Namespace) -> int:
                 local_clients=not args.remote_only,
                 trace=args.world is None,
                 on_ready=ready,
+                default_hold=args.default_hold,
             ),
             realtime=realtime,
         )
