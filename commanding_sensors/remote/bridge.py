@@ -19,6 +19,13 @@ What it guarantees
 - **At most once.**  Each submission carries an id chosen by its client; a
   submission seen again (a retry) gets the verdict of the first, never a second
   execution.  The table of ids is bounded (``dedup_size``, oldest forgotten first).
+- **Stream settings as locally.**  A remote client's hold and limits (in its
+  :class:`~.wire.Connect`) go to ``Server.connect``; a refusal for an error a
+  local client would catch (over its limits, beyond the robot's, a lock that
+  cannot be renewed) names that error's class, so the remote side raises it.
+  A remote client's locks are its own: its plain locks are released when it
+  goes, its heartbeat locks stay (unrenewed, they engage: a dead-man button let
+  go) until its name connects again and takes them back, or the bridge closes.
 - **Losing the session stops the robot.**  If the bridge's Zenoh session ends
   (closed under it, Zenoh's runtime gone) while the bridge runs, it triggers the
   ``zenoh`` emergency exit and disconnects every remote client.  The exit stays
@@ -635,8 +642,9 @@ class ServeBridge:
         return Done(op="disconnect")
 
     def _lock(self, request: LockRequest) -> BaseModel:
-        """A lock for a remote client; a heartbeat lock it left behind when it was
-        last connected (same priority, same timeout) is handed back, not doubled."""
+        """A lock for a remote client.  A lock it holds already at the same priority
+        with the same timeout (one it left behind when it was last connected, or
+        asked for twice) is handed back, not doubled."""
         mine = [(n, lock) for n, lock in self._locks.items() if lock.owner == request.client]
         for number, lock in mine:
             if lock.priority == request.priority and lock.timeout == request.timeout:

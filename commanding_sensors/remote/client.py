@@ -16,7 +16,9 @@ publishes.
         await hub.attach(Navigator())
 
 What differs from a local :class:`~commanding_sensors.server.Client`: connecting,
-changing a priority and triggering an exit are awaited (they cross the network);
+changing a priority, releasing a control hold, locking (and renewing or releasing
+a lock) and triggering an exit are awaited (they cross the network); a command
+over its client's limits raises when its verdict is awaited, not at ``submit``;
 ``state``, ``control``, ``history`` and the counts are the last the server
 published; a request that gets no answer within ``timeout`` is sent again
 (``retries`` times, with the same submission id, so it is still executed at most
