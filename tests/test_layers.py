@@ -14,7 +14,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "commanding_sensors"
 
 # Groups of modules, named by their dotted path inside the package.
-MODELS = {"commands", "clock", "robot", "decision", "frames", "errors", "body"}
+MODELS = {"commands", "clock", "robot", "decision", "frames", "errors", "body", "description"}
 CORE = {"arbitration", "handles"}
 SERVER = {"server"}
 SENSING = {"sensing"}
