@@ -1,8 +1,9 @@
-"""The robot's body, defined once: its size, where its sonars sit, how many bumpers
-it has, and the one transform from its frame to the world's.
+"""The one transform from a robot's frame to the world's.
 
-The simulator, the sensor models and the experiment tooling all read these; they
-are the LABMATE's, as the simulator models it.
+What a robot's body is (its footprint, where its sensors sit, its bumpers) is its
+:class:`~commanding_sensors.description.RobotDescription`; the simulator, the
+sensor models, the clients and the tooling read it from there.  ``BUMPER_COUNT``
+stays for the LABMATE's serial protocol, which reports that many bumpers.
 """
 
 from __future__ import annotations
@@ -14,16 +15,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from .robot import Pose
 
-__all__ = ["BODY_LENGTH", "BODY_WIDTH", "BUMPER_COUNT", "RING_RADIUS", "to_world", "to_world_pose"]
+__all__ = ["BUMPER_COUNT", "to_world", "to_world_pose"]
 
-BODY_LENGTH = 0.70
-"""m, front to back (the drive's ``length``)."""
-BODY_WIDTH = 0.60
-"""m, side to side (the drive's ``width``)."""
-RING_RADIUS = 0.25
-"""m from the body's centre to the sonar ring (a sonar's range is from there)."""
 BUMPER_COUNT = 8
-"""Bumpers around the body, counter-clockwise from the front left."""
+"""The LABMATE's bumpers (its description's, counter-clockwise from the front
+left), as its serial protocol reports them."""
 
 
 def to_world(origin: Pose | tuple[float, float, float], local: ArrayLike) -> NDArray[np.float64]:

@@ -1,4 +1,5 @@
-"""The body defined once, and the one pose transform checked against the plain one."""
+"""The body defined once (the robot's description), and the one pose transform
+checked against the plain one."""
 
 from __future__ import annotations
 
@@ -8,15 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from commanding_sensors import clock
-from commanding_sensors.body import (
-    BODY_LENGTH,
-    BODY_WIDTH,
-    BUMPER_COUNT,
-    RING_RADIUS,
-    to_world,
-    to_world_pose,
-)
-from commanding_sensors.robot import Pose
+from commanding_sensors.body import BUMPER_COUNT, to_world, to_world_pose
+from commanding_sensors.description import load_description
+from commanding_sensors.robot import INFRARED_COUNT, SONAR_COUNT, Pose, sonar_angles
 from commanding_sensors.sim import SimConfig, SimulatedRobot, World
 
 WORLDS = Path(__file__).resolve().parent.parent / "examples" / "worlds"
@@ -55,15 +50,30 @@ def test_the_transform_leaves_its_input_alone() -> None:
     assert local.tolist() == [[1.0, 0.0, 0.0]]
 
 
-def test_the_simulated_body_is_the_one_body() -> None:
-    config = SimConfig()
-    assert (config.drive.length, config.drive.width) == (BODY_LENGTH, BODY_WIDTH)
-    assert config.sonar.ring_radius == RING_RADIUS
+def test_the_simulated_body_is_its_description() -> None:
+    for name in ("labmate", "p3dx"):
+        description = load_description(name)
+        robot = SimulatedRobot(World.from_toml(WORLDS / "hallway.toml"), description=description)
+        assert robot.sensors.radius == description.radius
+        assert robot.sensors.sonar_count == len(description.sonars)
+        assert robot.sensors.bumper_count == len(description.bumpers)
+        assert robot.limits == description.robot_limits()
+    assert SimulatedRobot(World.from_toml(WORLDS / "hallway.toml")).description.name == "labmate"
+    assert SimConfig().drive is None  # the description's
 
 
-def test_the_simulated_robot_has_the_one_bumper_count() -> None:
-    async def main() -> int:
-        async with SimulatedRobot(World.from_toml(WORLDS / "hallway.toml")) as robot:
+def test_the_labmate_constants_of_its_serial_protocol_are_its_description() -> None:
+    labmate = load_description("labmate")
+    assert BUMPER_COUNT == len(labmate.bumpers)
+    assert SONAR_COUNT == len(labmate.sonars) and INFRARED_COUNT == len(labmate.infrared)
+    assert sonar_angles() == labmate.sonar_bearings()
+
+
+def test_the_simulated_robot_has_its_description_s_bumpers() -> None:
+    async def main(name: str) -> int:
+        world = World.from_toml(WORLDS / "hallway.toml")
+        async with SimulatedRobot(world, description=load_description(name)) as robot:
             return len((await robot.read_bumpers()).pressed)
 
-    assert clock.run(main()) == BUMPER_COUNT
+    assert clock.run(main("labmate")) == BUMPER_COUNT
+    assert clock.run(main("p3dx")) == 10

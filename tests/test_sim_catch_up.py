@@ -91,7 +91,7 @@ def test_an_hour_of_circling_in_the_open_catches_up_in_a_few_steps() -> None:
             await robot.execute(Command.velocity(0.4, 0.5))
             await asyncio.sleep(10.0)  # the speeds reached: a circle from here on
             x, y, heading = robot.true_pose
-            linear, angular = robot.config.drive.true_velocities(0.4, 0.5)
+            linear, angular = robot.drive.true_velocities(0.4, 0.5)
             radius = linear / angular
             centre = (x - radius * math.sin(heading), y + radius * math.cos(heading))
             steps = counting_steps(robot)

@@ -149,7 +149,7 @@ def test_sonar_ring_takes_time_and_stamps_each_sonar() -> None:
             loop = asyncio.get_running_loop()
             start = loop.time()
             scan = await robot.read_sonars()
-            interval = robot.config.sonar.fire_interval
+            interval = robot.description.firing.interval
             assert scan.time == pytest.approx(start + 24 * interval)
             assert scan.times == pytest.approx([start + i * interval for i in range(24)])
             assert min(scan.ranges) < 1.3 and len(scan.ranges) == 24

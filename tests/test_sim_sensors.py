@@ -31,9 +31,8 @@ def building(nx: int, ny: int) -> World:
     return World.from_dict({"start": start, "rooms": rooms, "boxes": boxes})
 
 
-PLAIN = SonarConfig(
-    rays_per_cone=1, noise=0.0, specular=False, min_range=0.0, max_range=100.0, ring_radius=0.25
-)
+PLAIN = SonarConfig(rays_per_cone=1, noise=0.0, specular=False, min_range=0.0, max_range=100.0)
+RING_RADIUS = 0.25  # m: the LABMATE's sonars sit on a ring this far from its centre
 
 
 def reference_range(world: World, ox: float, oy: float, angle: float) -> float:
@@ -90,8 +89,8 @@ def test_single_ray_sonar_matches_plain_caster(world: World) -> None:
         poses = np.tile([x, y, heading], (24, 1))
         got = robot.sensors.sonar_ranges(poses, None)
         for k, bearing in enumerate(bearings):
-            ox = x + PLAIN.ring_radius * math.cos(heading + bearing)
-            oy = y + PLAIN.ring_radius * math.sin(heading + bearing)
+            ox = x + RING_RADIUS * math.cos(heading + bearing)
+            oy = y + RING_RADIUS * math.sin(heading + bearing)
             want = reference_range(world, ox, oy, heading + bearing)
             assert got[k] == pytest.approx(want, rel=1e-9, abs=1e-9), (x, y, heading, k)
 
@@ -108,7 +107,7 @@ def test_specular_rule_at_known_angles(incidence_deg: float) -> None:
     heading = math.radians(incidence_deg - 7.5)  # sonar 0 looks 7.5 degrees left of heading
     ranges = robot.sensors.sonar_ranges(np.tile([0.0, 0.0, heading], (24, 1)), None)
     beam = heading + math.radians(7.5)
-    expected = (3.0 - sonar.ring_radius * math.cos(beam)) / math.cos(beam)
+    expected = (3.0 - RING_RADIUS * math.cos(beam)) / math.cos(beam)
     if incidence_deg < 40.0:
         assert ranges[0] == pytest.approx(expected)
     else:
@@ -139,7 +138,7 @@ def test_noise_is_about_one_percent() -> None:
 
 def test_infrared_and_bumpers_near_a_wall() -> None:
     robot = SimulatedRobot(ONE_WALL)
-    front = 3.0 - robot.config.drive.length / 2
+    front = 3.0 - robot.description.outline()[0][0]
     robot.place(front - 0.3, 0.0, 0.0)  # 0.3 m from the wall
     ir = robot.sensors.infrared_ranges(*robot.true_pose, None)
     assert ir[0] == pytest.approx(0.3)
@@ -161,8 +160,8 @@ def test_each_sonar_is_placed_at_the_pose_it_fired_from() -> None:
         got = robot.sensors.sonar_ranges(poses, None)
         for k, bearing in enumerate(bearings):
             px, py, ph = poses[k]
-            ox = px + PLAIN.ring_radius * math.cos(ph + bearing)
-            oy = py + PLAIN.ring_radius * math.sin(ph + bearing)
+            ox = px + RING_RADIUS * math.cos(ph + bearing)
+            oy = py + RING_RADIUS * math.sin(ph + bearing)
             want = reference_range(world, ox, oy, ph + bearing)
             assert got[k] == pytest.approx(want, rel=1e-9, abs=1e-9), (x, y, heading, k)
 
@@ -176,16 +175,15 @@ def test_infrared_matches_plain_caster_and_fused_with_the_ring_reads_the_same(
     world: World,
 ) -> None:
     robot = SimulatedRobot(world)
-    sensors, drive = robot.sensors, robot.config.drive
-    infrared = robot.config.infrared
+    sensors = robot.sensors
     rng = np.random.default_rng(2)
     for x, y, heading in random_poses(world, robot, 40, seed=9):
         distances = sensors.infrared_distances(x, y, heading)
-        for i, bearing in enumerate(np.radians(infrared.bearings_deg)):
-            c, s = math.cos(bearing), math.sin(bearing)
-            r = min(drive.length / 2 / max(abs(c), 1e-300), drive.width / 2 / max(abs(s), 1e-300))
-            ox = x + r * math.cos(heading + bearing)
-            oy = y + r * math.sin(heading + bearing)
+        for i, infrared in enumerate(robot.description.infrared):
+            bearing = infrared.bearing
+            c, s = math.cos(heading), math.sin(heading)
+            ox = x + c * infrared.x - s * infrared.y
+            oy = y + s * infrared.x + c * infrared.y
             want = reference_range(world, ox, oy, heading + bearing)
             want = want if want <= infrared.max_range * 1.05 else math.inf
             assert distances[i] == pytest.approx(want, rel=1e-9, abs=1e-9)

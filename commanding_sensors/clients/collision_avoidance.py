@@ -27,9 +27,13 @@ turn back), :func:`centring_turn` (in a narrow passage, both sides close, a smal
 turn away from the nearer side now and then) and :func:`contact_response`.
 
 **Bumper recovery** (see :mod:`commanding_sensors.sensing` for the release
-policy): stopped with bumpers pressed, a contact on the front half (bumpers 0, 1,
-6, 7) backs away (GO-BKWD), one on the rear half (2, 3, 4, 5) moves forward, both
+policy): stopped with bumpers pressed, a contact on the front half (on the
+LABMATE bumpers 0, 1, 6, 7; on any robot those its description puts ahead of the
+centre) backs away (GO-BKWD), one on the rear half (2, 3, 4, 5) moves forward, both
 halves: STOP (a deadlock that needs outside help).
+
+The geometry (which sonars make each logical sensor, which bumpers are at the
+front) comes from the robot's description (default: the LABMATE).
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ from typing import Annotated, Any, Literal, NamedTuple
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ..commands import Command, CommandName
+from ..description import RobotDescription
 from ..frames import Behaviour, Frame
 from ..robot import BumperState, Motion
 from ..sensors import ConfigError, Distances, ReactionConfig, ReactionSensors, SensorFailed
@@ -51,6 +56,7 @@ from ..sensors.errors import explain, read_toml
 __all__ = [
     "PRIORITY",
     "AvoidanceConfig",
+    "BumperHalves",
     "CollisionAvoidance",
     "DecisionTable",
     "Row",
@@ -246,6 +252,34 @@ _REAR_BUMPERS = frozenset({2, 3, 4, 5})
 _RIGHT_BUMPERS = frozenset({4, 5, 6, 7})
 
 
+class BumperHalves(NamedTuple):
+    """Which bumpers are on the front half, the rear half and the right half of a
+    body (the defaults: the LABMATE's)."""
+
+    front: frozenset[int] = _FRONT_BUMPERS
+    rear: frozenset[int] = _REAR_BUMPERS
+    right: frozenset[int] = _RIGHT_BUMPERS
+
+    @classmethod
+    def of(cls, description: RobotDescription) -> BumperHalves:
+        """By where each bumper's probes are on average: ahead of the centre or
+        behind it, to the right of it or not."""
+        front: set[int] = set()
+        rear: set[int] = set()
+        right: set[int] = set()
+        for i, bumper in enumerate(description.bumpers):
+            points = [origin for origin, _ in bumper.probes()]
+            x = sum(p[0] for p in points) / len(points)
+            y = sum(p[1] for p in points) / len(points)
+            (front if x > 0 else rear).add(i)
+            if y < 0:
+                right.add(i)
+        return cls(frozenset(front), frozenset(rear), frozenset(right))
+
+
+_LABMATE_HALVES = BumperHalves()
+
+
 # -- the decisions besides Table 1, as pure functions ---------------------------------
 
 
@@ -277,13 +311,15 @@ def centring_turn(left: float, right: float, margin: float) -> CommandName | Non
     return CommandName.TURN_LEFT if left > right else CommandName.TURN_RIGHT
 
 
-def contact_response(pressed: Sequence[bool]) -> tuple[CommandName, CommandName]:
+def contact_response(
+    pressed: Sequence[bool], halves: BumperHalves = _LABMATE_HALVES
+) -> tuple[CommandName, CommandName]:
     """Bumper recovery: the move away from the contact (GO-BKWD from the front
     half, GO-FRWD from the rear half, STOP when both halves touch) and the turn
     away from its side once clear."""
     touching = {i for i, p in enumerate(pressed) if p}
-    front, rear = bool(touching & _FRONT_BUMPERS), bool(touching & _REAR_BUMPERS)
-    away = CommandName.TURN_LEFT if touching & _RIGHT_BUMPERS else CommandName.TURN_RIGHT
+    front, rear = bool(touching & halves.front), bool(touching & halves.rear)
+    away = CommandName.TURN_LEFT if touching & halves.right else CommandName.TURN_RIGHT
     if front and not rear:
         return CommandName.GO_BKWD, away
     if rear and not front:
@@ -302,7 +338,10 @@ class CollisionAvoidance(Behaviour):
 
     Each frame goes through four pieces, the first with something to say wins:
     bumper recovery, then (moving, nothing ahead) a shift under way or the
-    centring of a narrow passage, then Table 1.
+    centring of a narrow passage, then Table 1.  ``description`` is the robot
+    (default: the LABMATE): the logical sensors group its sonars (a
+    :class:`ReactionConfig` given is checked against them) and its bumpers are
+    sorted into halves.
     """
 
     def __init__(
@@ -312,9 +351,15 @@ class CollisionAvoidance(Behaviour):
         config: AvoidanceConfig | None = None,
         name: str = NAME,
         priority: int = PRIORITY,
+        description: RobotDescription | None = None,
     ) -> None:
         self.table = table or DecisionTable.paper()
-        self.sensors = sensors if isinstance(sensors, ReactionSensors) else ReactionSensors(sensors)
+        self.sensors = (
+            sensors
+            if isinstance(sensors, ReactionSensors)
+            else ReactionSensors(sensors, description)
+        )
+        self.halves = BumperHalves.of(description) if description else _LABMATE_HALVES
         self.config = config or AvoidanceConfig()
         self.name = name
         self.priority = priority
@@ -380,7 +425,7 @@ class CollisionAvoidance(Behaviour):
         if bumpers is None:
             return None
         if motion is Motion.STOPPED and any(bumpers.pressed):
-            move, self._contact = contact_response(bumpers.pressed)
+            move, self._contact = contact_response(bumpers.pressed, self.halves)
             return self._command(move, self.config.recovery_speed)
         if self._contact is not None and not any(bumpers.pressed):
             away, self._contact = self._contact, None

@@ -1,8 +1,9 @@
 """The door finder: a commanding sensor that finds an open door in a hallway's side
 wall from the sonar readings and steers the robot through it.
 
-:Reads: each frame's sonar scan (the side sonars, 3..8 on the left and 15..20 on
-    the right) and the robot's state (odometry, motion).
+:Reads: each frame's sonar scan (the side sonars: those of the left and right
+    quarters of the robot's description, 3..8 and 15..20 on the LABMATE) and the
+    robot's state (odometry, motion).
 :Commands: at priority **5** (between collision avoidance and the navigator), once
     a door is confirmed: GO-BKWD / GO-FRWD slowly until abeam of the door's
     centre, STOP, TURN-LEFT / TURN-RIGHT towards it (to 90 degrees off the
@@ -14,7 +15,8 @@ wall from the sonar readings and steers the robot through it.
 How a door is found (:class:`GapDetector`, pure, no server)
 -----------------------------------------------------------
 The hallway runs along the odometry's x axis (the heading at the last RESET).
-Each side's wall line is the running median of the side's perpendicular echoes.
+Each side's wall line is the running median of the side's perpendicular echoes
+(the two sonars of the side looking nearest to square on).
 A side sonar whose reading is *deep* (farther than the wall could be along its
 cone, by ``depth``; no echo counts as deep) saw through the wall line: the part
 of the wall line its cone covers (the rays that could have echoed from the wall,
@@ -39,10 +41,10 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..body import RING_RADIUS
 from ..commands import Command
+from ..description import RobotDescription, Sector, SensorKind, load_description
 from ..frames import Behaviour, Frame, Status
-from ..robot import SONAR_COUNT, Motion, Pose, RobotState, SonarScan, sonar_angles
+from ..robot import Motion, Pose, RobotState, SonarScan
 
 __all__ = [
     "PRIORITY",
@@ -57,11 +59,30 @@ __all__ = [
 PRIORITY = 5
 NAME = "Door Finder"
 
-LEFT_SONARS = (3, 4, 5, 6, 7, 8)
-RIGHT_SONARS = (15, 16, 17, 18, 19, 20)
-_PERPENDICULAR = {1: (5, 6), -1: (17, 18)}
-_BEARINGS = sonar_angles(SONAR_COUNT)
 CELL = 0.05
+
+
+def _perpendicular(
+    description: RobotDescription, sonars: tuple[int, ...], side: int
+) -> tuple[int, ...]:
+    """The two of ``sonars`` looking nearest to square on to the ``side`` wall."""
+    square = 90.0 * side
+
+    def off(i: int) -> float:
+        return abs(math.remainder(description.sonars[i].bearing_deg - square, 360.0))
+
+    return tuple(sorted(sorted(sonars, key=lambda i: (off(i), i))[:2]))
+
+
+def _polar(x: float, y: float, bearing: float) -> tuple[float, float]:
+    """``(radius, angle)`` of a sonar's place around the centre.  A sonar on a
+    ring, on its own bearing's line, is placed by that bearing (to the nanometre),
+    so the LABMATE's ring reads as it always has: 0.25 m at each sonar's bearing."""
+    angle = math.atan2(y, x)
+    radius = round(math.hypot(x, y), 9)
+    if abs(math.remainder(angle - bearing, math.tau)) < 1e-9:
+        angle = bearing
+    return radius, angle
 
 
 class DoorFinderConfig(BaseModel):
@@ -76,7 +97,8 @@ class DoorFinderConfig(BaseModel):
     """m past a door's middle before it is reported"""
     max_heading: Annotated[float, Field(gt=0, le=45)] = 12.0
     """degrees off the hallway axis beyond which scans are not used"""
-    cone_half_width: Annotated[float, Field(gt=0, lt=90)] = 15.0
+    cone_half_width: Annotated[float, Field(gt=0, lt=90)] | None = None
+    """degrees; ``None``: half the widest side sonar's cone (15 on the LABMATE)"""
     critical_angle: Annotated[float, Field(gt=0, le=90)] = 40.0
     """the sonar model: a ray further than this from a surface's normal gets no echo"""
     wall_samples: Annotated[int, Field(ge=1)] = 15
@@ -109,12 +131,29 @@ class Door:
 
 
 class GapDetector:
-    """Finds doors in the side walls from successive scans (see the module doc)."""
+    """Finds doors in the side walls from successive scans (see the module doc),
+    with the side sonars of ``description`` (default: the LABMATE)."""
 
-    def __init__(self, config: DoorFinderConfig | None = None) -> None:
+    def __init__(
+        self, config: DoorFinderConfig | None = None, description: RobotDescription | None = None
+    ) -> None:
         self.config = config or DoorFinderConfig()
         c = self.config
-        self._cone = math.radians(c.cone_half_width)
+        robot = description or load_description("labmate")
+        left = robot.sector(SensorKind.SONAR, Sector.LEFT)
+        right = robot.sector(SensorKind.SONAR, Sector.RIGHT)
+        self._sides = ((1, left), (-1, right))
+        self._perpendicular = {
+            1: _perpendicular(robot, left, 1),
+            -1: _perpendicular(robot, right, -1),
+        }
+        # Each sonar's place in polar form around the centre, and where it looks.
+        self._places = [_polar(s.x, s.y, s.bearing) for s in robot.sonars]
+        self._bearings = robot.sonar_bearings()
+        cone = c.cone_half_width
+        if cone is None:
+            cone = max((robot.sonars[i].half_cone for i in (*left, *right)), default=15.0)
+        self._cone = math.radians(cone)
         self._critical = math.radians(c.critical_angle)
         self._walls: dict[int, deque[float]] = {
             1: deque(maxlen=c.wall_samples),
@@ -132,7 +171,7 @@ class GapDetector:
         if abs(math.degrees(pose.heading)) > self.config.max_heading:
             return []
         found: list[Door] = []
-        for side, sonars in ((1, LEFT_SONARS), (-1, RIGHT_SONARS)):
+        for side, sonars in self._sides:
             self._wall_samples(side, scan, pose)
             wall = self.wall(side)
             if wall is None:
@@ -163,16 +202,18 @@ class GapDetector:
             del counts[cell]
 
     def _ring(self, i: int, pose: Pose) -> tuple[float, float, float]:
-        angle = pose.heading + _BEARINGS[i]
+        """Where sonar ``i`` is and where it looks, in the odometry frame."""
+        radius, place = self._places[i]
+        at = pose.heading + place
         return (
-            pose.x + RING_RADIUS * math.cos(angle),
-            pose.y + RING_RADIUS * math.sin(angle),
-            angle,
+            pose.x + radius * math.cos(at),
+            pose.y + radius * math.sin(at),
+            pose.heading + self._bearings[i],
         )
 
     def _wall_samples(self, side: int, scan: SonarScan, pose: Pose) -> None:
         samples = self._walls[side]
-        for i in _PERPENDICULAR[side]:
+        for i in self._perpendicular[side]:
             r = scan.ranges[i]
             if not math.isfinite(r):
                 continue
@@ -253,16 +294,18 @@ _Step = tuple[bool, Command | None]
 
 class DoorFinder(Behaviour):
     """``react(frame)``: finds doors (``doors``) and, if ``steer``, goes through
-    the first one it finds.  Its ``status`` is succeeded once through it."""
+    the first one it finds.  Its ``status`` is succeeded once through it.
+    ``description``: the robot whose side sonars it reads (default: the LABMATE)."""
 
     def __init__(
         self,
         config: DoorFinderConfig | None = None,
         name: str = NAME,
         priority: int = PRIORITY,
+        description: RobotDescription | None = None,
     ) -> None:
         self.config = config or DoorFinderConfig()
-        self.detector = GapDetector(self.config)
+        self.detector = GapDetector(self.config, description)
         self.name = name
         self.priority = priority
         self.phase = DoorPhase.SEARCH

@@ -1,10 +1,14 @@
 """The four sonar logical sensors of reaction control: LS-FRWD, LS-BKWD, LS-LEFT
 and LS-RIGHT.
 
-Each groups six sonars by default (a quadrant of the 24-sonar ring: sonar 0 is at
-+7.5 degrees, counter-clockwise) and reports an abstract distance, ``"c"`` (close)
-or ``"f"`` (far), with the range behind it.  Distances are measured from the sonar
-ring (0.25 m from the body's centre on the simulated LABMATE).
+Each groups the sonars of a quarter of the bearings around the robot (front, back,
+left, right: see :class:`~commanding_sensors.description.Sector`) and reports an
+abstract distance, ``"c"`` (close) or ``"f"`` (far), with the range behind it.
+Distances are measured from the sonars.  :class:`ReactionConfig`'s defaults are
+the LABMATE's (six sonars of its 24-sonar ring a group; the thresholds the paper's
+experiments ran with); :meth:`ReactionConfig.for_description` makes the groups of
+any described robot, with thresholds that keep the same clearance from its body's
+edge as the LABMATE's keep from its own.
 
 Programs, in order:
 
@@ -17,6 +21,9 @@ Programs, in order:
 2. ``infrared``: the nearest of the group's infrared sensors, plus
    ``infrared_offset`` (from the body's edge to the ring); they see only up to
    their short range, which the output's note says.
+3. ``neighbours`` (for a robot without infrared there): the nearest valid
+   reading of the group's sonars and ``fallback_sonars`` (the sonars next to the
+   quarter), of which one valid reading is enough.
 
 Close and far have **hysteresis**: a group becomes close when its range drops
 below ``close`` and far again only when it rises above ``far``; in between it
@@ -34,9 +41,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Self
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    model_validator,
+)
 
-from ..body import RING_RADIUS
+from ..description import RobotDescription, Sector, SensorKind, load_description
 from ..frames import Frame
 from ..robot import INFRARED_COUNT, SONAR_COUNT, Pose
 from .errors import explain, read_toml
@@ -51,20 +66,30 @@ __all__ = [
     "SonarLogicalSensor",
 ]
 
-"""m from the body's centre to the sonar ring (the simulated LABMATE's)"""
 CLOSE = "c"
 FAR = "f"
+_NEIGHBOUR_DEG = 30.0
+"""degrees beyond a quarter's edges within which a sonar is a neighbour of it"""
 
 
-def _sonar_index(i: int) -> int:
-    if not 0 <= i < SONAR_COUNT:
-        raise ValueError(f"sonar {i} does not exist (the ring has sonars 0..{SONAR_COUNT - 1})")
+def _counts(info: ValidationInfo) -> tuple[int, int]:
+    """``(sonars, infrared)`` of the robot being configured: the validation
+    context's (see :meth:`ReactionConfig.load`), else the LABMATE's."""
+    context = info.context if isinstance(info.context, dict) else {}
+    return context.get("sonars", SONAR_COUNT), context.get("infrared", INFRARED_COUNT)
+
+
+def _sonar_index(i: int, info: ValidationInfo) -> int:
+    count = _counts(info)[0]
+    if not 0 <= i < count:
+        raise ValueError(f"sonar {i} does not exist (the ring has sonars 0..{count - 1})")
     return i
 
 
-def _infrared_index(i: int) -> int:
-    if not 0 <= i < INFRARED_COUNT:
-        raise ValueError(f"infrared sensor {i} does not exist (there are 0..{INFRARED_COUNT - 1})")
+def _infrared_index(i: int, info: ValidationInfo) -> int:
+    count = _counts(info)[1]
+    if not 0 <= i < count:
+        raise ValueError(f"infrared sensor {i} does not exist (there are 0..{count - 1})")
     return i
 
 
@@ -86,6 +111,9 @@ class GroupConfig(BaseModel):
     """above this it becomes far again"""
     min_valid: Annotated[int, Field(ge=1)] | None = None
     """valid sonars needed for the sonar program (default: half the group)"""
+    fallback_sonars: tuple[SonarIndex, ...] = ()
+    """the sonars next to the group's, for its ``neighbours`` program (none: no such
+    program)"""
 
     @model_validator(mode="after")
     def _check(self) -> Self:
@@ -108,6 +136,34 @@ class GroupConfig(BaseModel):
 
 def _quadrant(first: int) -> tuple[int, ...]:
     return tuple((first + k) % SONAR_COUNT for k in range(6))
+
+
+_SECTORS = {"LS-FRWD": Sector.FRONT, "LS-BKWD": Sector.BACK, "LS-LEFT": Sector.LEFT,
+            "LS-RIGHT": Sector.RIGHT}  # fmt: skip
+
+
+def _edge(description: RobotDescription, sector: Sector) -> float:
+    """m of body in front of the quarter's nearest-to-the-edge sonar: its reading
+    minus this is the clearance from the body's edge (inf: no sonar there)."""
+    sonars = description.sector(SensorKind.SONAR, sector)
+    return min((description.sonar_to_edge(i) for i in sonars), default=math.inf)
+
+
+def _side(description: RobotDescription) -> float:
+    """m from the centre line to the side sonars (the farthest of LS-LEFT's)."""
+    left = description.sector(SensorKind.SONAR, Sector.LEFT)
+    return max((description.sonars[i].y for i in left), default=0.0)
+
+
+def _neighbours(description: RobotDescription, sector: Sector) -> tuple[int, ...]:
+    """The sonars outside ``sector`` within :data:`_NEIGHBOUR_DEG` of its edges."""
+    inside = set(description.sector(SensorKind.SONAR, sector))
+    out = []
+    for i, sonar in enumerate(description.sonars):
+        offset = (sonar.bearing_deg - sector.start_deg) % 360.0
+        if i not in inside and (offset <= 90.0 + _NEIGHBOUR_DEG or offset >= 360 - _NEIGHBOUR_DEG):
+            out.append(i)
+    return tuple(out)
 
 
 class ReactionConfig(BaseModel):
@@ -142,25 +198,82 @@ class ReactionConfig(BaseModel):
     infrared_reach: Metres = 0.8
 
     @classmethod
-    def load(cls, data: dict[str, Any], source: str = "<reaction config>") -> ReactionConfig:
-        """Validate ``data``; a bad entry raises :class:`ConfigError` naming it."""
+    def load(
+        cls,
+        data: dict[str, Any],
+        source: str = "<reaction config>",
+        description: RobotDescription | None = None,
+    ) -> ReactionConfig:
+        """Validate ``data`` (sensor indices against ``description``'s sensors, by
+        default the LABMATE's); a bad entry raises :class:`ConfigError` naming it."""
+        context = None
+        if description is not None:
+            context = {"sonars": len(description.sonars), "infrared": len(description.infrared)}
         try:
-            return cls.model_validate(data)
+            return cls.model_validate(data, context=context)
         except ValidationError as error:
             raise explain(source, error) from None
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> ReactionConfig:
-        return cls.load(read_toml(path), str(path))
+    def from_toml(
+        cls, path: str | Path, description: RobotDescription | None = None
+    ) -> ReactionConfig:
+        return cls.load(read_toml(path), str(path), description)
 
     @classmethod
-    def for_corridor(cls, width: float, margin: float = 0.1, band: float = 0.05) -> ReactionConfig:
-        """The default front and rear, with side thresholds that keep a robot centred
-        in a corridor ``width`` m wide: a side is close once the robot is ``margin``
-        off the centre line (``close = width / 2 - ring radius - margin``), far
-        again ``band`` later."""
-        close = width / 2 - RING_RADIUS - margin
-        default = cls()
+    def for_description(cls, description: RobotDescription) -> ReactionConfig:
+        """The four logical sensors of a described robot: each groups the sonars
+        (and infrared sensors) of its quarter; a quarter without infrared falls back
+        on its neighbouring sonars.  The thresholds are the defaults moved by how
+        much more (or less) body the robot has in front of that quarter's sonars
+        than the LABMATE, so the clearance they mean is the same; for the LABMATE
+        this is the default config itself."""
+        default, labmate = cls(), load_description("labmate")
+        groups: dict[str, Any] = {}
+        for name, group in default.groups().items():
+            sector = _SECTORS[name]
+            shift = _edge(description, sector) - _edge(labmate, sector)
+            infrared = description.sector(SensorKind.INFRARED, sector)
+            groups[name] = {
+                "sonars": description.sector(SensorKind.SONAR, sector),
+                "infrared": infrared,
+                "close": group.close + shift,
+                "far": group.far + shift,
+                "fallback_sonars": () if infrared else _neighbours(description, sector),
+            }
+        sonars, irs = description.sonars, description.infrared
+        return cls.load(
+            {
+                **groups,
+                "stuck_scans": default.stuck_scans,
+                "stuck_motion": default.stuck_motion,
+                "min_range": min((s.min_range for s in sonars), default=default.min_range),
+                "max_range": max((s.max_range for s in sonars), default=default.max_range),
+                "infrared_reach": max((s.max_range for s in irs), default=0.8),
+            },
+            f"the description of {description.name}",
+            description,
+        )
+
+    @classmethod
+    def for_corridor(
+        cls,
+        width: float,
+        margin: float = 0.1,
+        band: float = 0.05,
+        description: RobotDescription | None = None,
+    ) -> ReactionConfig:
+        """The front and rear of :meth:`for_description` (default: the LABMATE's),
+        with side thresholds that keep a robot centred in a corridor ``width`` m
+        wide: a side is close once the robot is ``margin`` off the centre line
+        (``close = width / 2 - side - margin``, ``side`` how far its side sonars are
+        from its centre line: 0.25 m, the ring's radius, on the LABMATE), far again
+        ``band`` later."""
+        labmate = load_description("labmate")
+        robot = description or labmate
+        side = 0.25 + (_side(robot) - _side(labmate))
+        close = width / 2 - side - margin
+        default = cls.for_description(robot) if description is not None else cls()
         left = default.left.model_copy(update={"close": close, "far": close + band})
         right = default.right.model_copy(update={"close": close, "far": close + band})
         return cls.load(
@@ -170,7 +283,14 @@ class ReactionConfig(BaseModel):
                 "LS-RIGHT": right.model_dump(),
             },
             f"corridor of {width:g} m",
+            robot,
         )
+
+    def check(self, description: RobotDescription) -> None:
+        """Raise :class:`ConfigError` if a group names a sensor ``description``
+        does not have."""
+        self.load(self.model_dump(by_alias=True), f"reaction config for {description.name}",
+                  description)  # fmt: skip
 
     def groups(self) -> dict[str, GroupConfig]:
         return {
@@ -193,11 +313,12 @@ class Distance:
 
 
 class _SonarGroup:
-    """The ``sonar`` program of one group (it keeps what stuck detection needs)."""
+    """The ``sonar`` program of one group, or (``wide``) its ``neighbours``
+    program (it keeps what stuck detection needs)."""
 
-    def __init__(self, group: GroupConfig, config: ReactionConfig) -> None:
-        self.indices = group.sonars
-        self.needed = group.needed
+    def __init__(self, group: GroupConfig, config: ReactionConfig, wide: bool = False) -> None:
+        self.indices = (*group.sonars, *group.fallback_sonars) if wide else group.sonars
+        self.needed = 1 if wide else group.needed
         self.config = config
         self._last: dict[int, float] = {}
         self._runs: dict[int, tuple[int, Pose]] = {}
@@ -280,6 +401,15 @@ class SonarLogicalSensor:
                     _Infrared(group.infrared, config),
                 )
             )
+        if group.fallback_sonars:
+            wide = (*group.sonars, *group.fallback_sonars)
+            programs.append(
+                Program(
+                    "neighbours",
+                    tuple(f"sonar {i}" for i in wide),
+                    _SonarGroup(group, config, wide=True),
+                )
+            )
         self.logical = LogicalSensor(name, programs)
         self.label: str | None = None
 
@@ -329,10 +459,23 @@ class Distances:
 
 
 class ReactionSensors:
-    """LS-FRWD, LS-BKWD, LS-LEFT and LS-RIGHT together (one logical sensor over four)."""
+    """LS-FRWD, LS-BKWD, LS-LEFT and LS-RIGHT together (one logical sensor over four),
+    for the robot ``description`` describes (default: the LABMATE).  ``config``
+    defaults to :meth:`ReactionConfig.for_description`; one given is checked
+    against the description's sensors."""
 
-    def __init__(self, config: ReactionConfig | None = None) -> None:
-        self.config = config or ReactionConfig()
+    def __init__(
+        self,
+        config: ReactionConfig | None = None,
+        description: RobotDescription | None = None,
+    ) -> None:
+        if config is None:
+            config = (
+                ReactionConfig.for_description(description) if description else ReactionConfig()
+            )
+        elif description is not None:
+            config.check(description)
+        self.config = config
         c = self.config
         self.frwd = SonarLogicalSensor("LS-FRWD", c.frwd, c)
         self.bkwd = SonarLogicalSensor("LS-BKWD", c.bkwd, c)

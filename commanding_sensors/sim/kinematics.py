@@ -1,11 +1,13 @@
-"""A LABMATE-like differential-drive base: limits, the true motion and the odometry.
+"""A differential-drive base: limits, the true motion and the odometry.
 
 The low-level controller turns a commanded ``(linear, angular)`` into wheel speeds
 with the *nominal* geometry; the wheels then move the body with the *true*
 geometry.  Odometry integrates the commanded (nominal) motion, so it drifts from
-the truth by the two systematic errors Borenstein measured on the LABMATE: the
-right/left wheel-diameter ratio (1.00121) and the effective wheelbase (337.2 mm
-against 340 mm nominal).  The mean wheel diameter is nominal.
+the truth by two systematic errors: the right/left wheel-diameter ratio and the
+effective wheelbase (on the LABMATE, Borenstein measured 1.00121 and 337.2 mm
+against 340 mm nominal: the defaults).  The mean wheel diameter is nominal.
+:meth:`DriveConfig.from_description` takes them, and the limits, from a robot's
+description.
 """
 
 from __future__ import annotations
@@ -15,21 +17,19 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..body import BODY_LENGTH, BODY_WIDTH
+from ..description import RobotDescription
 from ..robot import Pose
 
 Positive = Annotated[float, Field(gt=0)]
 
 
 class DriveConfig(BaseModel):
-    """The base: footprint (m), speed and acceleration limits, turning rate, and the
-    odometry errors.  ``wheel_ratio = 1`` and ``wheelbase_true = wheelbase`` give
-    perfect odometry."""
+    """The base: speed and acceleration limits, turning rate, and the odometry
+    errors (the defaults are the LABMATE's).  ``wheel_ratio = 1`` and
+    ``wheelbase_true = wheelbase`` give perfect odometry."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    length: Positive = BODY_LENGTH
-    width: Positive = BODY_WIDTH
     max_linear: Positive = 1.0
     """m/s"""
     max_angular: Positive = 1.5
@@ -46,6 +46,21 @@ class DriveConfig(BaseModel):
     """m, effective"""
     wheel_ratio: Positive = 1.00121
     """right wheel diameter / left wheel diameter"""
+
+    @classmethod
+    def from_description(cls, description: RobotDescription) -> DriveConfig:
+        """The drive of a described robot: its limits, wheel base and odometry errors."""
+        lim, drive = description.limits, description.drive
+        return cls(
+            max_linear=lim.max_linear,
+            max_angular=lim.max_angular,
+            max_linear_accel=lim.linear_accel,
+            max_angular_accel=lim.angular_accel,
+            turn_rate=lim.turn_rate,
+            wheelbase=drive.wheel_base,
+            wheelbase_true=drive.wheel_base_true or drive.wheel_base,
+            wheel_ratio=drive.wheel_ratio,
+        )
 
     def true_velocities(self, linear: float, angular: float) -> tuple[float, float]:
         """The body's true ``(linear, angular)`` when the controller commands these."""

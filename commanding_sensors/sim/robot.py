@@ -1,5 +1,7 @@
-"""The simulated LABMATE: a :class:`~commanding_sensors.robot.Robot` over a
-:class:`~.world.World`.
+"""The simulated robot: a :class:`~commanding_sensors.robot.Robot` over a
+:class:`~.world.World`, built from a
+:class:`~commanding_sensors.description.RobotDescription` (the LABMATE's unless
+told otherwise): its body, drive, sonars, infrared sensors and bumpers.
 
 **Stepping.**  The physics runs at a fixed step ``dt`` (100 Hz by default) in the
 event loop's time.  There is no background task: every call and every public
@@ -36,8 +38,10 @@ run the program with ``clock.run(main(), realtime=...)`` with the same value.
 
 **Contact.**  A step that would make the body's outline cross a wall is not
 taken: the body stops dead (speeds and commands zeroed, motion ``stopped``),
-the bumpers touching the wall are pressed, and a :class:`CollisionRecord` is kept
-(once per contact, not once per blocked step).
+the bumpers touching the wall are pressed (and, while blocked, always the bumper
+nearest the contact, even where the body has no bumper there: the simulator's
+robot always feels a contact), and a :class:`CollisionRecord` is kept (once per
+contact, not once per blocked step).
 
 A full contact check also measures the body's clearance (how far its outline is
 from the nearest wall, up to a metre); each step then subtracts how far any point
@@ -61,8 +65,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ..clock import is_virtual
 from ..commands import Command, CommandName
+from ..description import RobotDescription, load_description
 from ..robot import (
-    SONAR_COUNT,
     BumperState,
     InfraredScan,
     Motion,
@@ -105,7 +109,8 @@ class SimConfig(BaseModel):
     """Everything about one simulated robot that is not the world."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-    drive: DriveConfig = DriveConfig()
+    drive: DriveConfig | None = None
+    """the drive's limits and odometry errors; ``None``: the description's"""
     sonar: SonarConfig = SonarConfig()
     infrared: InfraredConfig = InfraredConfig()
     bumpers: BumperConfig = BumperConfig()
@@ -120,8 +125,10 @@ class SimConfig(BaseModel):
 
 
 class SimulatedRobot:
-    """A simulated LABMATE in ``world``; implements :class:`~commanding_sensors.Robot`.
+    """A simulated robot in ``world``; implements :class:`~commanding_sensors.Robot`.
 
+    ``description`` is the robot (default: the LABMATE); ``config`` says how to
+    simulate it (and may override the description's drive and sensor models).
     ``seed`` seeds the one random generator behind all sensor noise: the same seed,
     world, config and client program give the same run, record for record.
     ``telemetry`` is where it records (default: a :class:`Telemetry` that keeps
@@ -135,21 +142,37 @@ class SimulatedRobot:
         realtime: bool = False,
         config: SimConfig | None = None,
         telemetry: Telemetry | None = None,
+        description: RobotDescription | None = None,
     ) -> None:
         self.world = world
         self.seed = seed
         self.realtime = realtime
-        self.config = config or SimConfig()
-        drive = self.config.drive
+        self.description = description or load_description("labmate")
+        given = config or SimConfig()
+        drive = given.drive or DriveConfig.from_description(self.description)
+        self.config = given.model_copy(update={"drive": drive})
+        """the config in use: ``config.drive`` is always set"""
+        self.drive = drive
         if drive.max_linear * self.config.dt >= self.config.bumpers.margin:
             raise ValueError(
                 "bumpers.margin must exceed one step's travel (drive.max_linear * dt = "
                 f"{drive.max_linear * self.config.dt:g} m)"
             )
-        world.check_pose(world.start, drive.length, drive.width, what="start")
-        self.limits = RobotLimits(max_speed=drive.max_linear, max_angular=drive.max_angular)
+        self._outline = np.array(self.description.outline(), dtype=np.float64)
+        world.check_pose(world.start, self._outline, what="start")
+        limits = self.description.robot_limits()
+        self.limits: RobotLimits = limits.model_copy(
+            update={"max_speed": drive.max_linear, "max_angular": drive.max_angular}
+        )
+        """what the server lets through at submit: the description's limits, with
+        the speeds of the drive simulated"""
         self.sensors = Sensors(
-            world.grid, drive, self.config.sonar, self.config.infrared, self.config.bumpers
+            world.grid,
+            self.description,
+            drive,
+            self.config.sonar,
+            self.config.infrared,
+            self.config.bumpers,
         )
         self.telemetry = telemetry if telemetry is not None else Telemetry()
         self._rng = np.random.default_rng(seed)
@@ -174,7 +197,7 @@ class SimulatedRobot:
         self._speeds = (0.0, 0.0)
         self._true_speeds = drive.true_velocities(0.0, 0.0)
         self._reach = 0.0
-        ring_steps = math.ceil(SONAR_COUNT * self.config.sonar.fire_interval / self.config.dt)
+        ring_steps = math.ceil(self.sensors.ring_period / self.config.dt)
         self._tail = ring_steps + 4  # steps a catch-up takes one by one (see _history)
         self._history: deque[tuple[float, Pose]] = deque(maxlen=self._tail)
         self._ring = asyncio.Lock()
@@ -230,7 +253,7 @@ class SimulatedRobot:
         untouched.  Raises :class:`WorldError` if the body would overlap a wall."""
         self._catch_up_if_running()
         pose = Pose(float(x), float(y), float(heading))
-        self.world.check_pose(pose, self.config.drive.length, self.config.drive.width)
+        self.world.check_pose(pose, self._outline)
         self._true = pose
         self._slack = -math.inf
         self._halt()
@@ -257,7 +280,7 @@ class SimulatedRobot:
             raise RobotError(f"not a Command: {command!r}")
         self._catch_up()
         self._record(CommandRecord(time=self._time(), command=command))
-        drive = self.config.drive
+        drive = self.drive
         name = command.name
         if name is CommandName.RESET:
             self._odo = Pose(0.0, 0.0, 0.0)
@@ -295,13 +318,14 @@ class SimulatedRobot:
         return state
 
     async def read_sonars(self) -> SonarScan:
-        """Fire the ring: sonar ``i`` fires ``i * fire_interval`` after the call, and
-        the scan returns when the ring is done.  One ring at a time."""
-        interval = self.config.sonar.fire_interval
+        """Fire the ring: each sonar fires when the description's firing schedule
+        says, after the call, and the scan returns when the ring is done.  One ring
+        at a time."""
+        offsets, period = self.sensors.fire_offsets, self.sensors.ring_period
         async with self._ring:
             start = self._catch_up()
-            times = [start + i * interval for i in range(SONAR_COUNT)]
-            await asyncio.sleep(SONAR_COUNT * interval)
+            times = [start + offset for offset in offsets]
+            await asyncio.sleep(period)
             end = self._catch_up()
             poses = self._poses_at(times)
             # The infrared in the same cast, for a read_infrared at this pose (the
@@ -410,7 +434,7 @@ class SimulatedRobot:
                 return False
         first = self._steps
         start_true, start_odo = self._true, self._odo
-        vt, wt = self.config.drive.true_velocities(self._v, self._w)
+        vt, wt = self.drive.true_velocities(self._v, self._w)
         dt = self.config.dt
 
         def at(k: int) -> tuple[Pose, Pose]:
@@ -443,9 +467,9 @@ class SimulatedRobot:
     def _clear_steps(self, n: int) -> int:
         """At most ``n``: how many steps of the current steady motion keep the body
         clear of every wall (halving ``n`` until they do; 0 if none found)."""
-        drive, dt = self.config.drive, self.config.dt
+        drive, dt = self.drive, self.config.dt
         vt, wt = drive.true_velocities(self._v, self._w)
-        reach = math.hypot(drive.length, drive.width) / 2 + _CLEARANCE
+        reach = self.sensors.radius + _CLEARANCE
         seg = self.world.segments
         x, y, heading = self._true
         if abs(wt) > 1e-12:
@@ -486,8 +510,7 @@ class SimulatedRobot:
         self._step()
 
     def _step(self) -> None:
-        cfg = self.config
-        drive, dt = cfg.drive, cfg.dt
+        drive, dt = self.drive, self.config.dt
         if self._turn_dir:
             w_goal = self._turn_dir * min(
                 drive.turn_rate, math.sqrt(2 * drive.max_angular_accel * self._turn_left)
@@ -560,10 +583,10 @@ class SimulatedRobot:
             )
         self._blocked = True
 
-    def _bumper_towards(self, walls: IntArray) -> int:
-        """The bumper facing the nearest point of the walls touched: the half side
-        of the body that point lies beyond (bumper 0 = front-left half of the
-        front, then counter-clockwise, as the probes number them)."""
+    def _bumper_towards(self, walls: IntArray) -> int | None:
+        """The bumper facing the nearest point of the walls touched: the one whose
+        probes are nearest to where the body's edge faces that point (on the
+        LABMATE: the half side the point lies beyond).  ``None``: no bumpers."""
         seg = self.world.segments
         x, y, heading = self._true
         centre = np.array([x, y])
@@ -571,10 +594,7 @@ class SimulatedRobot:
         dx, dy = points[np.argmin(np.hypot(*(points - centre).T))] - centre
         c, s = math.cos(heading), math.sin(heading)
         u, v = c * dx + s * dy, -s * dx + c * dy  # robot frame: u ahead, v to the left
-        drive = self.config.drive
-        if abs(u) / drive.length >= abs(v) / drive.width:  # the front or the rear
-            return (0 if v >= 0 else 7) if u > 0 else (3 if v >= 0 else 4)
-        return (1 if u >= 0 else 2) if v > 0 else (6 if u >= 0 else 5)
+        return self.sensors.nearest_bumper(float(u), float(v))
 
     def _poses_at(self, times: list[float]) -> FloatArray:
         """The true pose at each time (the last step at or before it)."""

@@ -1,19 +1,23 @@
 """The simulated sensors: the sonar ring, the infrared proximity sensors, the
-bumpers, and the body's contact test, all as rays cast by :func:`geometry.cast`.
+bumpers, and the body's contact test, all as rays cast by :func:`geometry.cast`,
+for the robot a :class:`~commanding_sensors.description.RobotDescription` describes.
 
-Sonar model (per robot, :class:`SonarConfig`): each of the 24 sonars is a cone of
-``half_width_deg`` sampled by ``rays_per_cone`` rays from a point on a ring of
-``ring_radius`` around the body centre.  A ray echoes from the first surface it
-meets unless the specular rule is on and it meets that surface at more than
-``critical_angle_deg`` from the surface normal (it is reflected away: no echo).
-The reading is the nearest echo of the cone, times ``1 + noise * N(0, 1)``; a
-reading under ``min_range`` reads ``min_range`` (the transducer's blanking), one
+Sonar model: each sonar is a cone (the description's ``cone_deg``) sampled by
+``rays_per_cone`` rays from the sonar's place on the body.  A ray echoes from the
+first surface it meets unless the specular rule is on and it meets that surface at
+more than ``critical_angle_deg`` from the surface normal (it is reflected away: no
+echo).  The reading is the nearest echo of the cone, times ``1 + noise * N(0, 1)``;
+a reading under ``min_range`` reads ``min_range`` (the transducer's blanking), one
 over ``max_range`` reads ``inf``.
 
-Infrared: eight narrow beams (one ray each by default) from the body's edge, short
-range, additive Gaussian noise.  Bumpers: eight, two per side, counter-clockwise
-from the front-left half of the front; each is pressed while a wall is within
-``margin`` of its half side.
+Infrared: narrow beams (``rays`` each, one by default) from where the description
+puts them, short range, additive Gaussian noise.  Bumpers: the description's, each
+pressed while a wall is within ``margin`` of one of its probes.
+
+:class:`SonarConfig` and :class:`InfraredConfig` hold what only the simulator
+needs (rays per cone, the specular rule) and, for every sensor of their kind at
+once, overrides of the description's range, cone, noise and firing interval
+(``None``: each sensor's own).
 """
 
 from __future__ import annotations
@@ -25,8 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..body import BUMPER_COUNT, RING_RADIUS, to_world
-from ..robot import INFRARED_COUNT, SONAR_COUNT, sonar_angles
+from ..body import to_world
+from ..description import RobotDescription, Sensor
 from .geometry import (
     Candidates,
     FloatArray,
@@ -38,7 +42,6 @@ from .geometry import (
     outline_distance,
     pose_matrices,
     pose_matrix,
-    rectangle,
 )
 from .kinematics import DriveConfig
 
@@ -49,7 +52,7 @@ NonNegative = Annotated[float, Field(ge=0)]
 
 _RING_TRAVEL = 0.5
 """m: how far the body may move while the ring fires (the scan culls segments
-around the pose of sonar 0; sonar 23 fires up to this far away)."""
+around the pose of the first sonar; the last fires up to this far away)."""
 _NEAR_BAND = 4.0
 """m: the sonar ring is cast first against segments this close, then only the rays
 that found nothing against the rest (see :func:`geometry.cast_banded`)."""
@@ -58,32 +61,33 @@ _CLEAR_REACH = 1.0
 
 
 class SonarConfig(BaseModel):
-    """The sonar ring; the defaults are a Polaroid 6500 ring of the 1990s."""
+    """How the sonars are simulated; the rest is the description's, unless given
+    here for every sonar at once."""
 
     model_config = _CONFIG
     rays_per_cone: Annotated[int, Field(ge=1, le=64)] = 5
-    half_width_deg: Annotated[float, Field(ge=0, lt=90)] = 15.0
-    min_range: NonNegative = 0.15
-    max_range: Positive = 10.7
-    noise: NonNegative = 0.01
-    """standard deviation relative to the reading; 0 turns noise off"""
     specular: bool = True
     critical_angle_deg: Annotated[float, Field(gt=0, le=90)] = 40.0
-    ring_radius: NonNegative = RING_RADIUS
-    fire_interval: NonNegative = 0.0125
-    """seconds between two sonars firing: the ring takes 24 times this (0.3 s)"""
+    half_width_deg: Annotated[float, Field(ge=0, lt=90)] | None = None
+    """half the cone; ``None``: half each sonar's ``cone_deg``"""
+    min_range: NonNegative | None = None
+    max_range: Positive | None = None
+    noise: NonNegative | None = None
+    """standard deviation relative to the reading; 0 turns noise off"""
+    fire_interval: NonNegative | None = None
+    """seconds between two firings; ``None``: the description's ``firing.interval``"""
 
 
 class InfraredConfig(BaseModel):
-    """The eight infrared proximity sensors, on the body's edge."""
+    """How the infrared sensors are simulated; the rest is the description's, unless
+    given here for every sensor at once."""
 
     model_config = _CONFIG
-    bearings_deg: tuple[float, ...] = tuple(45.0 * i for i in range(INFRARED_COUNT))
     rays: Annotated[int, Field(ge=1, le=16)] = 1
-    half_width_deg: Annotated[float, Field(ge=0, lt=90)] = 2.0
-    min_range: NonNegative = 0.03
-    max_range: Positive = 0.8
-    noise: NonNegative = 0.01
+    half_width_deg: Annotated[float, Field(ge=0, lt=90)] | None = None
+    min_range: NonNegative | None = None
+    max_range: Positive | None = None
+    noise: NonNegative | None = None
     """standard deviation in metres; 0 turns noise off"""
 
 
@@ -101,14 +105,17 @@ def _spread(half_width_deg: float, rays: int) -> FloatArray:
     return np.linspace(-h, h, rays)
 
 
-def _edge_point(bearing: float, length: float, width: float) -> tuple[float, float]:
-    """Where a ray from the body centre at ``bearing`` leaves the rectangle."""
-    c, s = math.cos(bearing), math.sin(bearing)
-    r = min(
-        length / 2 / abs(c) if abs(c) > 1e-12 else math.inf,
-        width / 2 / abs(s) if abs(s) > 1e-12 else math.inf,
-    )
-    return r * c, r * s
+def _spreads(halves: FloatArray, rays: int) -> FloatArray:
+    """``(sensors, rays)``: each sensor's ray angles about its bearing."""
+    if len(halves) == 0:
+        return np.zeros((0, rays))
+    return np.array([_spread(float(h), rays) for h in halves])
+
+
+def _per_sensor(sensors: tuple[Sensor, ...], field: str, override: float | None) -> FloatArray:
+    """One value per sensor: the override, or each sensor's own."""
+    values = [override if override is not None else getattr(s, field) for s in sensors]
+    return np.array(values, dtype=np.float64)
 
 
 class Sensors:
@@ -118,89 +125,109 @@ class Sensors:
     def __init__(
         self,
         grid: SegmentGrid,
+        description: RobotDescription,
         drive: DriveConfig,
         sonar: SonarConfig,
         infrared: InfraredConfig,
         bumpers: BumperConfig,
     ) -> None:
         self.grid = grid
+        self.description = description
         self.drive = drive
         self.sonar = sonar
         self.infrared = infrared
         self.bumper = bumpers
-        # Sonar rays in the robot frame: origins on the ring, angles per cone.  Laid
-        # out sonar major: ray ``j`` of sonar ``k`` is ray ``k * rays per cone + j``,
-        # so that each sonar's rays are placed at the pose it fired from.
-        bearings = np.array(sonar_angles(SONAR_COUNT))
-        spread = _spread(sonar.half_width_deg, sonar.rays_per_cone)
-        self._sonar_n = len(spread)
-        self._sonar_rays = _LocalRays(
-            sonar.ring_radius * np.exp(1j * bearings)[:, None],
-            np.exp(1j * (bearings[:, None] + spread[None, :])),
-            sonar.max_range * 1.05,
+        # The body: its outline's edges, and how far it reaches from the centre.
+        corners = np.array(description.outline(), dtype=np.float64)
+        self._corners = corners
+        self.radius = float(np.hypot(corners[:, 0], corners[:, 1]).max())
+        """m: the farthest any point of the body is from the centre"""
+        self._edges = _LocalRays.of(corners, np.roll(corners, -1, axis=0) - corners, 1.0)
+        self._body_reach = self.radius + 0.1
+        # Sonar rays in the robot frame: origins where the sonars sit, angles per
+        # cone.  Laid out sonar major: ray ``j`` of sonar ``k`` is ray ``k * rays
+        # per cone + j``, so that each sonar's rays are placed at the pose it fired
+        # from.
+        sonars = description.sonars
+        self.sonar_count = len(sonars)
+        interval = description.firing.interval
+        offsets = description.sonar_fire_offsets()
+        if sonar.fire_interval is not None and interval > 0:
+            offsets = tuple(o / interval * sonar.fire_interval for o in offsets)
+        self.fire_offsets = offsets
+        """s after the ring starts that each sonar fires"""
+        slots = len(description.firing.groups) or self.sonar_count
+        self.ring_period = slots * (
+            sonar.fire_interval if sonar.fire_interval is not None else interval
         )
-        self._sonar_reach = sonar.max_range * 1.05 + sonar.ring_radius + _RING_TRAVEL
-        self._sonar_settled = _NEAR_BAND - sonar.ring_radius - _RING_TRAVEL
+        """s one firing of the ring takes"""
+        bearings = np.array([s.bearing for s in sonars], dtype=np.float64)
+        halves = _per_sensor(sonars, "half_cone", sonar.half_width_deg)
+        spread = _spreads(halves, sonar.rays_per_cone)
+        self._sonar_n = spread.shape[1]
+        self._sonar_min = _per_sensor(sonars, "min_range", sonar.min_range)
+        self._sonar_max = _per_sensor(sonars, "max_range", sonar.max_range)
+        self._sonar_noise = _per_sensor(sonars, "noise", sonar.noise)
+        self._sonar_noisy = bool(np.any(self._sonar_noise > 0))
+        origins = np.array([complex(s.x, s.y) for s in sonars], dtype=np.complex128)
+        self._sonar_rays = _LocalRays(
+            origins[:, None],
+            np.exp(1j * (bearings[:, None] + spread)),
+            np.repeat(self._sonar_max * 1.05, self._sonar_n),
+        )
+        farthest = float(np.abs(origins).max()) if self.sonar_count else 0.0
+        longest = float(self._sonar_max.max()) if self.sonar_count else 0.0
+        self._sonar_reach = longest * 1.05 + farthest + _RING_TRAVEL
+        self._sonar_settled = _NEAR_BAND - farthest - _RING_TRAVEL
         # Specular: no echo where |cos(incidence)| = |cross(d, e)| / |e| is under
         # cos(critical angle), i.e. where |cross(d, e)| is under this, per segment.
         e = grid.segments.e
         self._specular_below = math.cos(math.radians(sonar.critical_angle_deg)) * np.hypot(
             e[:, 0], e[:, 1]
         )
-        # Infrared rays: from the body edge.
-        ir_bearings = np.radians(np.array(infrared.bearings_deg))
-        ir_spread = _spread(infrared.half_width_deg, infrared.rays)
-        self._ir_n = len(ir_spread)
-        self._ir_count = len(ir_bearings)
-        self._ir_angles = (ir_bearings[:, None] + ir_spread[None, :]).ravel()
-        edge = np.array([complex(*_edge_point(b, drive.length, drive.width)) for b in ir_bearings])
+        # Infrared rays: from where the sensors sit.
+        irs = description.infrared
+        self.infrared_count = self._ir_count = len(irs)
+        ir_bearings = np.array([s.bearing for s in irs], dtype=np.float64)
+        ir_halves = _per_sensor(irs, "half_cone", infrared.half_width_deg)
+        ir_spread = _spreads(ir_halves, infrared.rays)
+        self._ir_n = ir_spread.shape[1]
+        self._ir_min = _per_sensor(irs, "min_range", infrared.min_range)
+        self._ir_max = _per_sensor(irs, "max_range", infrared.max_range)
+        self._ir_noise = _per_sensor(irs, "noise", infrared.noise)
+        self._ir_noisy = bool(np.any(self._ir_noise > 0))
+        self._ir_angles = (ir_bearings[:, None] + ir_spread).ravel()
+        edge = np.array([complex(s.x, s.y) for s in irs], dtype=np.complex128)
         self._ir_rays = _LocalRays(
-            np.repeat(edge, self._ir_n), np.exp(1j * self._ir_angles), infrared.max_range * 1.05
+            np.repeat(edge, self._ir_n),
+            np.exp(1j * self._ir_angles),
+            np.repeat(self._ir_max * 1.05, self._ir_n),
         )
-        self._ir_reach = float(np.hypot(drive.length, drive.width)) / 2 + infrared.max_range + 0.1
+        ir_longest = float(self._ir_max.max()) if self._ir_count else 0.0
+        self._ir_reach = self.radius + ir_longest + 0.1
         self._ring_and_ir_tmax = np.concatenate([self._sonar_rays.tmax, self._ir_rays.tmax])
-        # The body: four edges, and the bumper probes.
-        corners = rectangle(drive.length, drive.width)
-        self._corners = corners
-        self.radius = float(np.hypot(drive.length, drive.width)) / 2
-        """m: the body's half-diagonal, the farthest any point of it is from the centre"""
-        self._edges = _LocalRays.of(corners, np.roll(corners, -1, axis=0) - corners, 1.0)
-        self._body_reach = float(np.hypot(drive.length, drive.width)) / 2 + 0.1
-        origins, dirs = self._bumper_probes(drive.length, drive.width)
-        self._probes = _LocalRays.of(origins, dirs, bumpers.margin)
-        self._probes_per_bumper = len(origins) // BUMPER_COUNT
-        self.none_pressed = (False,) * BUMPER_COUNT
-
-    @staticmethod
-    def _bumper_probes(length: float, width: float) -> tuple[FloatArray, FloatArray]:
-        """Four outward probes along each half side, bumper 0 = front-left half of
-        the front, then counter-clockwise."""
-        hx, hy = length / 2, width / 2
-        fractions = (0.15, 0.5, 0.85, 1.0)
-        origins: list[tuple[float, float]] = []
-        dirs: list[tuple[float, float]] = []
-        # (side centre, side half-extent direction to the bumper's end, outward normal)
-        halves = [
-            ((hx, 0), (0, hy), (1, 0)),
-            ((0, hy), (hx, 0), (0, 1)),
-            ((0, hy), (-hx, 0), (0, 1)),
-            ((-hx, 0), (0, hy), (-1, 0)),
-            ((-hx, 0), (0, -hy), (-1, 0)),
-            ((0, -hy), (-hx, 0), (0, -1)),
-            ((0, -hy), (hx, 0), (0, -1)),
-            ((hx, 0), (0, -hy), (1, 0)),
-        ]
-        for (cx, cy), (ex, ey), normal in halves:
-            for f in fractions:
-                origins.append((cx + f * ex, cy + f * ey))
-                dirs.append(normal)
-        return np.array(origins, dtype=np.float64), np.array(dirs, dtype=np.float64)
+        # The bumper probes, bumper major.
+        origins_b: list[tuple[float, float]] = []
+        dirs_b: list[tuple[float, float]] = []
+        starts: list[int] = []
+        for bumper in description.bumpers:
+            starts.append(len(origins_b))
+            for origin, normal in bumper.probes():
+                origins_b.append(origin)
+                dirs_b.append(normal)
+        self.bumper_count = len(starts)
+        self._probe_starts = np.array(starts, dtype=np.intp)
+        self._probe_points = np.array(origins_b, dtype=np.float64).reshape(-1, 2)
+        self._probes = _LocalRays.of(
+            self._probe_points, np.array(dirs_b, dtype=np.float64).reshape(-1, 2), bumpers.margin
+        )
+        self.none_pressed = (False,) * self.bumper_count
 
     # -- sonar -----------------------------------------------------------------
 
     def sonar_ranges(self, poses: FloatArray, rng: np.random.Generator | None) -> FloatArray:
-        """The ring's 24 readings; ``poses[k]`` is the true pose when sonar ``k``
-        fired (``(24, 3)``), ``rng`` draws the noise (``None``: no noise)."""
+        """The ring's readings; ``poses[k]`` is the true pose when sonar ``k`` fired
+        (``(count, 3)``), ``rng`` draws the noise (``None``: no noise)."""
         return self._ring(poses, rng, None)[0]
 
     def ring_and_infrared(
@@ -218,10 +245,14 @@ class Sensors:
         rng: np.random.Generator | None,
         pose: tuple[float, float, float] | None,
     ) -> tuple[FloatArray, FloatArray | None]:
+        if not self.sonar_count:
+            return np.zeros(0), None
         rays = self._sonar_rays.at_poses(poses)
         x0, y0 = float(poses[0, 0]), float(poses[0, 1])
-        fused = pose is not None and math.hypot(pose[0] - x0, pose[1] - y0) <= (
-            _NEAR_BAND - self._ir_reach
+        fused = (
+            pose is not None
+            and self._ir_count > 0
+            and math.hypot(pose[0] - x0, pose[1] - y0) <= (_NEAR_BAND - self._ir_reach)
         )
         if fused:
             assert pose is not None
@@ -236,15 +267,15 @@ class Sensors:
         if self.sonar.specular and len(far):
             np.abs(denom, out=denom)
             t[denom < self._specular_below[hit]] = np.inf
-        ranges: FloatArray = t.reshape(SONAR_COUNT, self._sonar_n).min(axis=1)
+        ranges: FloatArray = t.reshape(self.sonar_count, self._sonar_n).min(axis=1)
         if rng is not None:
-            draws = rng.standard_normal(SONAR_COUNT)
-            if self.sonar.noise > 0:
-                draws *= self.sonar.noise
+            draws = rng.standard_normal(self.sonar_count)
+            if self._sonar_noisy:
+                draws *= self._sonar_noise
                 draws += 1.0
                 ranges *= draws
-        np.maximum(ranges, self.sonar.min_range, out=ranges)
-        ranges[ranges > self.sonar.max_range] = np.inf
+        np.maximum(ranges, self._sonar_min, out=ranges)
+        ranges[ranges > self._sonar_max] = np.inf
         return ranges, distances
 
     # -- infrared ----------------------------------------------------------------
@@ -257,6 +288,8 @@ class Sensors:
     def infrared_distances(self, x: float, y: float, heading: float) -> FloatArray:
         """How far each infrared sensor's nearest wall is, before noise (``inf``:
         none within its reach)."""
+        if not self._ir_count:
+            return np.zeros(0)
         rays = self._ir_rays.at_pose(x, y, heading)
         return self._per_infrared(cast_distance(rays, self.grid.near(x, y, self._ir_reach)))
 
@@ -269,13 +302,15 @@ class Sensors:
         """The readings from :meth:`infrared_distances` (changed in place): noise
         drawn from ``rng`` (``None``: no noise), then clamped to the sensors' range."""
         ranges = distances
+        if not self._ir_count:
+            return ranges
         if rng is not None:
             draws = rng.standard_normal(self._ir_count)
-            if self.infrared.noise > 0:
-                draws *= self.infrared.noise
+            if self._ir_noisy:
+                draws *= self._ir_noise
                 ranges += draws
-        np.maximum(ranges, self.infrared.min_range, out=ranges)
-        ranges[ranges > self.infrared.max_range] = np.inf
+        np.maximum(ranges, self._ir_min, out=ranges)
+        ranges[ranges > self._ir_max] = np.inf
         return ranges
 
     # -- body --------------------------------------------------------------------
@@ -302,10 +337,22 @@ class Sensors:
         return min(_CLEAR_REACH, outline_distance(corners, seg.a[index], seg.b[index]))
 
     def bumpers(self, x: float, y: float, heading: float) -> NDArray[np.bool_]:
-        """Which of the eight bumpers touch a wall at this pose."""
+        """Which of the bumpers touch a wall at this pose."""
+        if not self.bumper_count:
+            return np.zeros(0, dtype=np.bool_)
         cand = self.grid.near(x, y, self._body_reach + self.bumper.margin)
         t = cast_distance(self._probes.at_pose(x, y, heading), cand)
-        return np.asarray(np.isfinite(t).reshape(BUMPER_COUNT, self._probes_per_bumper).any(axis=1))
+        return np.asarray(np.logical_or.reduceat(np.isfinite(t), self._probe_starts))
+
+    def nearest_bumper(self, u: float, v: float) -> int | None:
+        """The bumper whose probes are nearest to where the ray from the centre
+        towards ``(u, v)`` (robot frame) leaves the body (``None``: no bumpers)."""
+        if not self.bumper_count:
+            return None
+        ex, ey = self.description.edge_point(math.atan2(v, u))
+        d = np.hypot(self._probe_points[:, 0] - ex, self._probe_points[:, 1] - ey)
+        nearest = np.minimum.reduceat(d, self._probe_starts)
+        return int(np.argmin(nearest))
 
 
 class _LocalRays:
@@ -316,7 +363,7 @@ class _LocalRays:
 
     __slots__ = ("rows", "tmax")
 
-    def __init__(self, o: NDArray[Any], d: NDArray[Any], tmax: float) -> None:
+    def __init__(self, o: NDArray[Any], d: NDArray[Any], tmax: float | FloatArray) -> None:
         o, d = np.broadcast_arrays(np.asarray(o, np.complex128), np.asarray(d, np.complex128))
         o, d = o.ravel(), d.ravel()
         origins, dirs = np.stack([o.real, o.imag], axis=1), np.stack([d.real, d.imag], axis=1)
@@ -324,7 +371,7 @@ class _LocalRays:
         self.rows, self.tmax = rays.rows, rays.tmax
 
     @classmethod
-    def of(cls, origins: FloatArray, dirs: FloatArray, tmax: float) -> _LocalRays:
+    def of(cls, origins: FloatArray, dirs: FloatArray, tmax: float | FloatArray) -> _LocalRays:
         return cls(origins[:, 0] + 1j * origins[:, 1], dirs[:, 0] + 1j * dirs[:, 1], tmax)
 
     def at_pose(self, x: float, y: float, heading: float) -> Rays:

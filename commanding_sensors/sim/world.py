@@ -42,6 +42,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, Strict, StrictBool, StrictStr, ValidationError
 
 from ..body import to_world
+from ..description import load_description
 from ..errors import CommandingSensorsError, explain
 from ..robot import Pose
 from .geometry import (
@@ -185,15 +186,12 @@ class World:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<world>") -> World:
         """Build a world from the parsed contents of a world file."""
-        from .kinematics import DriveConfig  # the default footprint
-
         try:
             spec = WorldFile.model_validate(data)
         except ValidationError as exc:
             raise _explain(source, exc) from None
         world = cls(spec, source)
-        drive = DriveConfig()
-        world.check_pose(world.start, drive.length, drive.width, what="start")
+        world.check_pose(world.start, _default_outline(), what="start")
         return world
 
     @staticmethod
@@ -263,15 +261,17 @@ class World:
 
     # -- queries --------------------------------------------------------------
 
-    def footprint(self, pose: Pose, length: float, width: float) -> FloatArray:
-        return to_world(pose, rectangle(length, width))
+    def footprint(self, pose: Pose, outline: FloatArray) -> FloatArray:
+        """The body's ``outline`` (robot frame, convex, counter-clockwise) at ``pose``."""
+        return to_world(pose, outline)
 
-    def check_pose(self, pose: Pose, length: float, width: float, what: str = "pose") -> None:
-        """Raise :class:`WorldError` if a ``length x width`` body at ``pose`` overlaps a
-        wall or an obstacle (or is not finite)."""
+    def check_pose(self, pose: Pose, outline: FloatArray, what: str = "pose") -> None:
+        """Raise :class:`WorldError` if a body of this ``outline`` (robot frame: a
+        description's :meth:`~commanding_sensors.description.RobotDescription.outline`)
+        at ``pose`` overlaps a wall or an obstacle (or is not finite)."""
         if not all(math.isfinite(v) for v in pose):
             raise WorldError(f"{self.source}: {what} {tuple(pose)} is not finite")
-        corners = self.footprint(pose, length, width)
+        corners = self.footprint(pose, outline)
         hits = polygon_overlaps(corners, self.segments)
         labels = sorted({self.segments.labels[i] for i in hits})
         for label, box in self._obstacles:
@@ -280,9 +280,20 @@ class World:
         if labels:
             raise WorldError(
                 f"{self.source}: {what} ({pose.x:g}, {pose.y:g}, heading "
-                f"{math.degrees(pose.heading):g} deg): the robot's {length:g} x {width:g} m "
+                f"{math.degrees(pose.heading):g} deg): the robot's {_size(outline)} m "
                 f"body overlaps {', '.join(labels)}"
             )
 
     def __repr__(self) -> str:
         return f"World({self.name!r}, {len(self.segments)} segments, from {self.source})"
+
+
+def _default_outline() -> FloatArray:
+    """The default robot's (the LABMATE's) outline: what a world's start must fit."""
+    return np.array(load_description("labmate").outline(), dtype=np.float64)
+
+
+def _size(outline: FloatArray) -> str:
+    """``"0.7 x 0.6"``: a body's extent along and across its heading."""
+    length, width = outline.max(axis=0) - outline.min(axis=0)
+    return f"{length:g} x {width:g}"

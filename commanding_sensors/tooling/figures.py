@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from ..body import RING_RADIUS, to_world
+from ..body import to_world
+from ..description import DescriptionError, RobotDescription, load_description
 from ..errors import CommandingSensorsError
-from ..robot import sonar_angles
 from ..sim.world import World
 from .trace import Trace
 
@@ -37,6 +37,7 @@ __all__ = [
     "draw_trace",
     "echo_points",
     "plot_trace",
+    "trace_description",
     "world_frame_odometry",
 ]
 
@@ -109,22 +110,40 @@ def world_frame_odometry(trace: Trace, world: World) -> np.ndarray:
     return to_world(world.start, odo)[:, :2]
 
 
-def echo_points(trace: Trace) -> np.ndarray:
+def trace_description(trace: Trace) -> RobotDescription:
+    """The description of the robot a trace was run with (its header's
+    ``config["model"]``: a shipped name or a path), the LABMATE's if it names none
+    or one that cannot be read any more."""
+    model = trace.header.config.get("model", "labmate")
+    try:
+        return load_description(str(model))
+    except DescriptionError:
+        return load_description("labmate")
+
+
+def echo_points(trace: Trace, description: RobotDescription | None = None) -> np.ndarray:
     """Every finite sonar echo as an ``(x, y)`` row, from the true pose (interpolated
-    at each sonar's firing time); empty without pose records."""
+    at each sonar's firing time) and where ``description`` (default: the trace's,
+    :func:`trace_description`) puts each sonar; empty without pose records, or
+    when the scans do not have the description's sonars."""
     times, xyh = _true_poses(trace)
     scans = trace.of_kind("sonar")
-    if len(times) == 0 or not scans:
+    robot = description or trace_description(trace)
+    sonars = robot.sonars
+    if len(times) == 0 or not scans or len(scans[0].ranges) != len(sonars):
         return np.empty((0, 2))
-    angles = np.array(sonar_angles(len(scans[0].ranges)))
+    angles = np.array([s.bearing for s in sonars])
+    places = np.array([(s.x, s.y) for s in sonars], dtype=float)
     fired = np.array([s.times for s in scans], dtype=float)
     ranges = np.array([s.ranges for s in scans], dtype=float)
     x = np.interp(fired, times, xyh[:, 0])
     y = np.interp(fired, times, xyh[:, 1])
     heading = np.interp(fired, times, np.unwrap(xyh[:, 2]))
+    c, s = np.cos(heading), np.sin(heading)
+    ox = x + c * places[None, :, 0] - s * places[None, :, 1]
+    oy = y + s * places[None, :, 0] + c * places[None, :, 1]
     bearing = heading + angles[None, :]
-    reach = ranges + RING_RADIUS
-    points = np.stack((x + reach * np.cos(bearing), y + reach * np.sin(bearing)), axis=-1)
+    points = np.stack((ox + ranges * np.cos(bearing), oy + ranges * np.sin(bearing)), axis=-1)
     finite: np.ndarray = points[np.isfinite(ranges)]
     return finite
 

@@ -16,8 +16,9 @@ import os
 from collections.abc import Callable
 from typing import Any
 
-from ..body import BODY_LENGTH, BODY_WIDTH, RING_RADIUS, to_world
-from ..robot import Pose, SonarScan, sonar_angles
+from ..body import to_world
+from ..description import RobotDescription, load_description
+from ..robot import Pose, SonarScan
 from ..sim.world import World
 
 __all__ = ["LiveView", "live_view_unavailable", "open_live_view"]
@@ -34,15 +35,22 @@ def live_view_unavailable() -> str | None:
     return None
 
 
-_HX, _HY = BODY_LENGTH / 2, BODY_WIDTH / 2
-_OUTLINE = [(_HX, _HY), (-_HX, _HY), (-_HX, -_HY), (_HX, -_HY), (_HX, _HY), (_HX + 0.15, 0.0)]
-"""The body seen from above, in its own frame, with a nose that shows its heading."""
+def _outline(description: RobotDescription) -> list[tuple[float, float]]:
+    """The body seen from above, in its own frame, closed, with a nose that shows
+    its heading."""
+    outline = list(description.outline())
+    front = max(x for x, _ in outline)
+    return [*outline, outline[0], (front + 0.15, 0.0)]
 
 
 class LiveView:
-    """The window; :meth:`run` redraws it until cancelled."""
+    """The window; :meth:`run` redraws it until cancelled.  ``description``: the
+    robot drawn (default: the LABMATE)."""
 
-    def __init__(self, plt: Any, world: World) -> None:
+    def __init__(self, plt: Any, world: World, description: RobotDescription | None = None) -> None:
+        robot = description or load_description("labmate")
+        self._outline = _outline(robot)
+        self._places = [(s.x, s.y, s.bearing) for s in robot.sonars]
         self._plt = plt
         self.fig, self.ax = plt.subplots(figsize=(10, 5))
         seg = world.segments
@@ -54,7 +62,6 @@ class LiveView:
         self._cones = self.ax.scatter([], [], s=4, color="tab:gray")
         self._xs: list[float] = []
         self._ys: list[float] = []
-        self._angles = sonar_angles()
         plt.show(block=False)
 
     def draw(self, pose: Pose, scan: SonarScan | None, active: str | None) -> None:
@@ -62,15 +69,16 @@ class LiveView:
         self._xs.append(x)
         self._ys.append(y)
         self._trail.set_data(self._xs, self._ys)
-        outline = to_world(pose, _OUTLINE)
+        outline = to_world(pose, self._outline)
         self._body.set_data(outline[:, 0], outline[:, 1])
-        if scan is not None:
+        if scan is not None and len(scan.ranges) == len(self._places):
+            c, s = math.cos(heading), math.sin(heading)
             points = [
                 (
-                    x + (r + RING_RADIUS) * math.cos(heading + a),
-                    y + (r + RING_RADIUS) * math.sin(heading + a),
+                    x + c * u - s * v + r * math.cos(heading + a),
+                    y + s * u + c * v + r * math.sin(heading + a),
                 )
-                for r, a in zip(scan.ranges, self._angles, strict=True)
+                for r, (u, v, a) in zip(scan.ranges, self._places, strict=True)
                 if math.isfinite(r)
             ]
             self._cones.set_offsets(points or [(x, y)])
@@ -93,8 +101,9 @@ class LiveView:
         self._plt.close(self.fig)
 
 
-def open_live_view(world: World) -> LiveView | str:
-    """A live window, or the reason there can be none."""
+def open_live_view(world: World, description: RobotDescription | None = None) -> LiveView | str:
+    """A live window (drawing the robot ``description`` describes, default the
+    LABMATE), or the reason there can be none."""
     why = live_view_unavailable()
     if why is not None:
         return why
@@ -105,6 +114,6 @@ def open_live_view(world: World) -> LiveView | str:
         import matplotlib.pyplot as plt
 
         plt.ion()
-        return LiveView(plt, world)
+        return LiveView(plt, world, description)
     except Exception as error:  # no Tk, a display that refuses us, ...
         return f"cannot open a window: {error}"

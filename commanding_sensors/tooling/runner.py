@@ -204,7 +204,7 @@ async def run(
     world = World.from_toml(experiment.world)
     duration = experiment.duration if duration is None else duration
     kind, port, baud = parse_robot(robot)
-    config = SimConfig(sonar=SonarConfig(noise=0.01 if sonar_noise else 0.0))
+    config = SimConfig(sonar=SonarConfig(noise=None if sonar_noise else 0.0))
     sim = SimulatedRobot(world, seed=seed, realtime=realtime, config=config)
     start = world.start
     if kind == "sim" and any(experiment.start_jitter):
