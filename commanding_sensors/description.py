@@ -207,9 +207,10 @@ def _inside(outline: tuple[tuple[float, float], ...], x: float, y: float, slack:
 class Limits(BaseModel):
     """What the drive can do.  ``max_linear`` and ``max_angular`` are the fastest
     it goes (a command asking for more is refused at submit); the accelerations
-    are the most its speeds change per second (``linear_accel`` is also the
-    braking of STOP); ``turn_rate`` is the rotation rate of TURN-LEFT/TURN-RIGHT;
-    a turn's angle must lie within ``min_turn_deg`` and ``max_turn_deg``."""
+    are the most its speeds change per second (``linear_decel``, when the linear
+    speed falls, and STOP's braking: default ``linear_accel``); ``turn_rate`` is
+    the rotation rate of TURN-LEFT/TURN-RIGHT; a turn's angle must lie within
+    ``min_turn_deg`` and ``max_turn_deg``."""
 
     model_config = _MODEL
     max_linear: Positive
@@ -218,6 +219,8 @@ class Limits(BaseModel):
     """rad/s"""
     linear_accel: Positive
     """m/s²"""
+    linear_decel: Positive | None = None
+    """m/s²; default ``linear_accel``"""
     angular_accel: Positive
     """rad/s²"""
     turn_rate: Positive

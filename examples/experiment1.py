@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from commanding_sensors.clients import CollisionAvoidance, Navigator
+from commanding_sensors.description import RobotDescription
 from commanding_sensors.frames import Reactor
 from commanding_sensors.robot import Pose
 from commanding_sensors.sensors import ReactionConfig
@@ -59,8 +60,9 @@ def check(result: RunResult) -> list[str]:
     return failures
 
 
-def clients(world: World) -> list[Reactor]:
-    return [CollisionAvoidance(sensors=ReactionConfig.for_corridor(WIDTH)), Navigator()]
+def clients(world: World, description: RobotDescription) -> list[Reactor]:
+    sensors = ReactionConfig.for_corridor(WIDTH, description=description)
+    return [CollisionAvoidance(sensors=sensors, description=description), Navigator()]
 
 
 def finished(pose: Pose, reactors: Sequence[Reactor]) -> bool:

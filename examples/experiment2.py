@@ -16,7 +16,14 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from commanding_sensors.clients import CollisionAvoidance, GoalSeeker, Navigator, goal_in_odometry
+from commanding_sensors.clients import (
+    CollisionAvoidance,
+    GoalSeeker,
+    Navigator,
+    SeekerConfig,
+    goal_in_odometry,
+)
+from commanding_sensors.description import RobotDescription
 from commanding_sensors.frames import Reactor, Status, status_of
 from commanding_sensors.robot import Pose
 from commanding_sensors.sim import World
@@ -26,11 +33,12 @@ WORLD = Path(__file__).parent / "worlds" / "wall_between.toml"
 REACH = 0.3  # m: how close to the goal counts as reaching it
 
 
-def clients(world: World) -> list[Reactor]:
+def clients(world: World, description: RobotDescription) -> list[Reactor]:
     if world.goal is None:
         raise ValueError(f"{world.source}: experiment 2 needs a [goal] in its world")
-    seeker = GoalSeeker(goal_in_odometry(world.start, (world.goal.x, world.goal.y)))
-    return [CollisionAvoidance(), seeker, Navigator()]
+    goal = goal_in_odometry(world.start, (world.goal.x, world.goal.y))
+    seeker = GoalSeeker(goal, SeekerConfig.for_description(description))
+    return [CollisionAvoidance(description=description), seeker, Navigator()]
 
 
 def finished(pose: Pose, reactors: Sequence[Reactor]) -> bool:

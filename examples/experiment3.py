@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from commanding_sensors.clients import CollisionAvoidance, DoorFinder, Navigator
+from commanding_sensors.description import RobotDescription
 from commanding_sensors.frames import Reactor, Status, status_of
 from commanding_sensors.robot import Pose
 from commanding_sensors.sensors import ReactionConfig
@@ -27,10 +28,13 @@ WIDTH = 2.4  # m: the hallway's width, between y = 0 and y = 2.4
 INSIDE = 0.4  # m: how far past the hallway's wall counts as through the door
 
 
-def clients(world: World) -> list[Reactor]:
+def clients(world: World, description: RobotDescription) -> list[Reactor]:
     return [
-        CollisionAvoidance(sensors=ReactionConfig.for_corridor(WIDTH)),
-        DoorFinder(),
+        CollisionAvoidance(
+            sensors=ReactionConfig.for_corridor(WIDTH, description=description),
+            description=description,
+        ),
+        DoorFinder(description=description),
         Navigator(),
     ]
 

@@ -126,8 +126,8 @@ def test_body_geometry() -> None:
 
 def test_the_limits_it_gives_the_server_refuse_a_speed_over_the_maximum() -> None:
     limits = load_description("p3dx").robot_limits()
-    limits.check(Command.go_forward(1.2))
-    with pytest.raises(CommandOutOfLimits, match=r"GO-FRWD speed = 1\.5.*at most 1\.2 m/s"):
+    limits.check(Command.go_forward(1.0))
+    with pytest.raises(CommandOutOfLimits, match=r"GO-FRWD speed = 1\.5.*at most 1 m/s"):
         limits.check(Command.go_forward(1.5))
 
 

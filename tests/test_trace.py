@@ -15,6 +15,7 @@ import pytest
 from commanding_sensors import Server, World, clock
 from commanding_sensors.__main__ import main as cli
 from commanding_sensors.clients import Navigator
+from commanding_sensors.description import load_description
 from commanding_sensors.frames import Reactor
 from commanding_sensors.robot import BumperState
 from commanding_sensors.sensing import SensorHub
@@ -156,7 +157,7 @@ def test_replaying_a_trace_through_the_same_clients_makes_the_same_decisions(
         async with Server(robot, seed=trace.header.seed) as server:
             stream = server.subscribe()
             async with SensorHub(server) as hub:
-                for reactor in EXPERIMENT.clients(World(world)):
+                for reactor in EXPERIMENT.clients(World(world), load_description("labmate")):
                     hub.attach(reactor)
                 await asyncio.sleep(short_run.sim_seconds)
         return [r async for r in stream if isinstance(r, Decision)]

@@ -22,6 +22,7 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..commands import Command, CommandName
+from ..description import RobotDescription
 from ..frames import Behaviour, Frame, Status
 from ..robot import Motion, Pose
 
@@ -45,6 +46,19 @@ class SeekerConfig(BaseModel):
     """degrees: the largest turn it asks for at once"""
     period: Annotated[float, Field(ge=0)] = 3.0
     """s between two of its turns"""
+
+    @classmethod
+    def for_description(cls, description: RobotDescription) -> SeekerConfig:
+        """The defaults (the LABMATE's), with the time it leaves collision
+        avoidance to get the robot clear of a wall grown for a robot that gets
+        back to speed more slowly after a turn: ``period`` times the ratio of the
+        LABMATE's acceleration (0.8 m/s²) to the robot's."""
+        accel = description.limits.linear_accel
+        return cls(period=cls().period * (_LABMATE_ACCEL / accel))
+
+
+_LABMATE_ACCEL = 0.8
+"""m/s²: the LABMATE's linear acceleration, for which the defaults were chosen"""
 
 
 def goal_in_odometry(start: Pose, goal: tuple[float, float]) -> tuple[float, float]:

@@ -82,14 +82,16 @@ def _counts(info: ValidationInfo) -> tuple[int, int]:
 def _sonar_index(i: int, info: ValidationInfo) -> int:
     count = _counts(info)[0]
     if not 0 <= i < count:
-        raise ValueError(f"sonar {i} does not exist (the ring has sonars 0..{count - 1})")
+        which = f"the ring has sonars 0..{count - 1}" if count else "the robot has none"
+        raise ValueError(f"sonar {i} does not exist ({which})")
     return i
 
 
 def _infrared_index(i: int, info: ValidationInfo) -> int:
     count = _counts(info)[1]
     if not 0 <= i < count:
-        raise ValueError(f"infrared sensor {i} does not exist (there are 0..{count - 1})")
+        which = f"there are 0..{count - 1}" if count else "the robot has none"
+        raise ValueError(f"infrared sensor {i} does not exist ({which})")
     return i
 
 
@@ -153,6 +155,64 @@ def _side(description: RobotDescription) -> float:
     """m from the centre line to the side sonars (the farthest of LS-LEFT's)."""
     left = description.sector(SensorKind.SONAR, Sector.LEFT)
     return max((description.sonars[i].y for i in left), default=0.0)
+
+
+def _nearest_ahead(description: RobotDescription, i: int) -> float:
+    """Radians between straight ahead and the ray of sonar ``i``'s cone nearest to it."""
+    sonar = description.sonars[i]
+    return math.radians(max(0.0, abs(math.remainder(sonar.bearing_deg, 360.0)) - sonar.half_cone))
+
+
+def _reach_ahead(description: RobotDescription, sonars: tuple[int, ...], close: float) -> float:
+    """m ahead of the body's front edge where a wall straight ahead makes a group of
+    these sonars close at ``close`` (the farthest of its sonars' cones)."""
+    front = max(x for x, _ in description.outline())
+    reach = [
+        description.sonars[i].x + close * math.cos(a) - front
+        for i in sonars
+        if (a := _nearest_ahead(description, i)) < math.pi / 2
+    ]
+    return max(reach, default=-math.inf)
+
+
+def _side_close_ahead(
+    description: RobotDescription, sonars: tuple[int, ...], reach: float
+) -> float:
+    """The largest ``close`` for which a wall straight ahead makes a group of these
+    sonars close no farther than ``reach`` ahead of the front edge."""
+    front = max(x for x, _ in description.outline())
+    limits = [
+        (reach + front - description.sonars[i].x) / math.cos(a)
+        for i in sonars
+        if (a := _nearest_ahead(description, i)) < math.pi / 2
+    ]
+    return min(limits, default=math.inf)
+
+
+def _shifts(description: RobotDescription) -> dict[str, float]:
+    """How much each of the LABMATE's thresholds moves for ``description`` (m, to
+    the micrometre, so that the LABMATE's own are exactly the defaults):
+
+    - LS-FRWD, LS-BKWD: by how much more body the robot has in front of (behind)
+      its sonars, so that they mean the same clearance from its edge;
+    - LS-LEFT, LS-RIGHT: by how much more body it has beside its side sonars, but
+      no more than keeps a wall straight ahead from making a side close sooner
+      (nearer the front edge) than on the LABMATE, so that Table 1 sees the way
+      ahead close first and turns, as on the LABMATE.
+    """
+    labmate = load_description("labmate")
+    default = ReactionConfig()
+    shifts: dict[str, float] = {}
+    for name, group in default.groups().items():
+        sector = _SECTORS[name]
+        shift = _edge(description, sector) - _edge(labmate, sector)
+        if sector in (Sector.LEFT, Sector.RIGHT):
+            ours = description.sector(SensorKind.SONAR, sector)
+            theirs = labmate.sector(SensorKind.SONAR, sector)
+            reach = _reach_ahead(labmate, theirs, group.close)
+            shift = min(shift, _side_close_ahead(description, ours, reach) - group.close)
+        shifts[name] = round(shift, 6) if math.isfinite(shift) else 0.0
+    return shifts
 
 
 def _neighbours(description: RobotDescription, sector: Sector) -> tuple[int, ...]:
@@ -224,15 +284,15 @@ class ReactionConfig(BaseModel):
     def for_description(cls, description: RobotDescription) -> ReactionConfig:
         """The four logical sensors of a described robot: each groups the sonars
         (and infrared sensors) of its quarter; a quarter without infrared falls back
-        on its neighbouring sonars.  The thresholds are the defaults moved by how
-        much more (or less) body the robot has in front of that quarter's sonars
-        than the LABMATE, so the clearance they mean is the same; for the LABMATE
-        this is the default config itself."""
-        default, labmate = cls(), load_description("labmate")
+        on its neighbouring sonars.  The thresholds are the defaults moved by the
+        robot's body (see :func:`_shifts`); for the LABMATE this is the default
+        config itself."""
+        default = cls()
+        shifts = _shifts(description)
         groups: dict[str, Any] = {}
         for name, group in default.groups().items():
             sector = _SECTORS[name]
-            shift = _edge(description, sector) - _edge(labmate, sector)
+            shift = shifts[name]
             infrared = description.sector(SensorKind.INFRARED, sector)
             groups[name] = {
                 "sonars": description.sector(SensorKind.SONAR, sector),

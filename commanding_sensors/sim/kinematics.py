@@ -35,7 +35,9 @@ class DriveConfig(BaseModel):
     max_angular: Positive = 1.5
     """rad/s"""
     max_linear_accel: Positive = 0.8
-    """m/s², also the braking deceleration of STOP"""
+    """m/s², also the braking deceleration unless ``max_linear_decel`` says"""
+    max_linear_decel: Positive | None = None
+    """m/s², how fast the speed may fall (STOP's braking); ``None``: as it rises"""
     max_angular_accel: Positive = 3.0
     """rad/s²"""
     turn_rate: Positive = 0.8
@@ -55,6 +57,7 @@ class DriveConfig(BaseModel):
             max_linear=lim.max_linear,
             max_angular=lim.max_angular,
             max_linear_accel=lim.linear_accel,
+            max_linear_decel=lim.linear_decel,
             max_angular_accel=lim.angular_accel,
             turn_rate=lim.turn_rate,
             wheelbase=drive.wheel_base,

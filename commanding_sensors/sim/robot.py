@@ -32,7 +32,8 @@ run the program with ``clock.run(main(), realtime=...)`` with the same value.
   assumes.  A turn during a turn replaces the remaining angle and keeps the
   translation to resume.  ``execute`` returns at once; the motion state is
   ``rotating`` until the turn is done.
-- ``STOP`` (and :meth:`stop`): brake to zero at the maximum deceleration, forget
+- ``STOP`` (and :meth:`stop`): brake to zero at the maximum deceleration (the
+  drive's ``max_linear_decel``, which also slows any motion down), forget
   any turn and any translation to resume.
 - ``RESET``: zero the odometry; the motion goes on.
 
@@ -193,6 +194,8 @@ class SimulatedRobot:
         # per step: the speed changes allowed, and (for the last speeds stepped at)
         # the true speeds and how far a point of the body can move
         self._dv = drive.max_linear_accel * self.config.dt
+        decel = drive.max_linear_decel
+        self._dv_brake = self._dv if decel is None else decel * self.config.dt
         self._dw = drive.max_angular_accel * self.config.dt
         self._speeds = (0.0, 0.0)
         self._true_speeds = drive.true_velocities(0.0, 0.0)
@@ -519,7 +522,11 @@ class SimulatedRobot:
         else:
             v_goal, w_goal = self._v_cmd, self._w_cmd
         # (speeds already reached, the usual case, are kept without the arithmetic)
-        v = v_goal if self._v == v_goal else approach(self._v, v_goal, self._dv)
+        if self._v == v_goal:
+            v = v_goal
+        else:
+            slowing = v_goal < self._v if self._v > 0 else v_goal > self._v
+            v = approach(self._v, v_goal, self._dv_brake if slowing else self._dv)
         w = w_goal if self._w == w_goal else approach(self._w, w_goal, self._dw)
         if self._turn_dir and abs(w) * dt > self._turn_left:
             w = math.copysign(self._turn_left / dt, w)

@@ -7,7 +7,8 @@ The serial layer (:mod:`commanding_sensors.serial.emulator`) serves any
 entry points of the experiment tooling, picks the robot: the simulator in a world
 file (``--world``) or in an experiment's world (``--experiment``, from
 ``examples/worlds`` of the checkout holding this package, else of the current
-directory), or a recording robot (``--robot recording``).  ``--seed`` is the
+directory), or a recording robot (``--robot recording``); ``--model`` is the
+simulated robot's description (``labmate``, ``p3dx`` or a TOML file).  ``--seed`` is the
 emulator's own: an experiment's ``--seed`` does not reach it.  Each new session (a
 new driver's ``HELLO``) puts the simulated robot back at its world's start, at
 rest, odometry zeroed (:func:`~commanding_sensors.serial.emulator.back_to_start`),
@@ -30,6 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..description import load_description
 from ..robot import Robot
 from ..serial.emulator import OnSession, back_to_start, serve
 from ..sim import SimulatedRobot, Telemetry, World
@@ -77,7 +79,14 @@ def _simulator(args: argparse.Namespace) -> Serving:
     path = Path(args.world) if args.world else experiment_world(args.experiment)
     world = World.from_toml(path)
     # A long-lived robot: keep only the newest records (bounded memory).
-    robot = SimulatedRobot(world, seed=args.seed, realtime=True, telemetry=Telemetry(limit=1000))
+    description = load_description(args.model)
+    robot = SimulatedRobot(
+        world,
+        seed=args.seed,
+        realtime=True,
+        telemetry=Telemetry(limit=1000),
+        description=description,
+    )
     on_session = None if args.keep_pose else back_to_start(robot)
     x, y, heading = world.start
     sessions = (
@@ -86,7 +95,7 @@ def _simulator(args: argparse.Namespace) -> Serving:
         else "each new session starts there"
     )
     about = (
-        f"the simulator in {path} (start x={x:g} m, y={y:g} m, heading "
+        f"the simulated {description.name} in {path} (start x={x:g} m, y={y:g} m, heading "
         f"{math.degrees(heading):g}°; seed {args.seed}; {sessions})"
     )
     return Serving(robot, on_session, about)
@@ -122,6 +131,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--port", help="serve on this pyserial URL (default: a new pty)")
     parser.add_argument("--baudrate", type=int, default=9600)
     parser.add_argument("--robot", choices=sorted(ROBOTS), default="sim")
+    parser.add_argument(
+        "--model",
+        default="labmate",
+        help="the simulated robot: labmate (default), p3dx or a TOML file",
+    )
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
         "--experiment",

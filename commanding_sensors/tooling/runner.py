@@ -6,7 +6,8 @@ simulator or on a serial robot and returns a :class:`RunResult` with the trace i
 memory; :func:`main` is the command line every ``examples.experimentN`` shares::
 
     python -m examples.experiment1 [--seed N] [--realtime] [--duration S]
-        [--robot sim | serial:PORT[@BAUD]] [--plot PATH] [--trace PATH] [--quiet]
+        [--robot sim | serial:PORT[@BAUD]] [--model labmate | p3dx | FILE.toml]
+        [--plot PATH] [--trace PATH] [--quiet]
 
 It prints the client roster, one line per verdict in the paper's style
 (``Accepted TURN-LEFT from 1``), then a summary.  Copy an example to make your own.
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import inspect
 import itertools
 import logging
 import math
@@ -34,6 +36,7 @@ from pydantic import BaseModel
 from .. import clock
 from ..body import to_world, to_world_pose
 from ..commands import Outcome, Verdict
+from ..description import DescriptionError, RobotDescription, load_description
 from ..frames import Reactor
 from ..robot import Pose, Robot, RobotError
 from ..sensing import SensorHub
@@ -53,8 +56,10 @@ logger = logging.getLogger("commanding_sensors.tooling.runner")
 class Experiment:
     """What to run.
 
-    ``clients(world)`` makes the reactors to attach, highest priority first (the
-    roster's order).  ``finished(pose, clients)`` may end the run early (the goal
+    ``clients(world, description)`` makes the reactors to attach for the robot
+    the run's ``--model`` describes, highest priority first (the roster's order);
+    one written for the LABMATE alone may take the world only.
+    ``finished(pose, clients)`` may end the run early (the goal
     reached, a door passed): it gets the best pose known (the truth on the
     simulator, the odometry in the world frame over a serial link) and the
     reactors.  ``check(result)`` returns what went wrong, empty on success.
@@ -66,7 +71,7 @@ class Experiment:
     name: str
     title: str
     world: Path
-    clients: Callable[[World], Sequence[Reactor]]
+    clients: Callable[..., Sequence[Reactor]]
     duration: float = 120.0
     check: Callable[[RunResult], list[str]] = lambda result: []
     finished: Callable[[Pose, Sequence[Reactor]], bool] | None = None
@@ -189,6 +194,7 @@ async def run(
     seed: int = 1,
     duration: float | None = None,
     robot: str = "sim",
+    model: str | Path = "labmate",
     realtime: bool = False,
     sonar_noise: bool = True,
     quiet: bool = True,
@@ -200,12 +206,16 @@ async def run(
 
     If the run is cancelled (Ctrl-C), what it collected so far is appended to
     ``partial`` as a result whose trace ends with reason ``interrupted``, and the
-    cancellation goes on."""
+    cancellation goes on.  ``model``: the robot's description (a shipped name or
+    a TOML path), for the simulator and the clients alike."""
     world = World.from_toml(experiment.world)
+    description = load_description(model)
     duration = experiment.duration if duration is None else duration
     kind, port, baud = parse_robot(robot)
     config = SimConfig(sonar=SonarConfig(noise=None if sonar_noise else 0.0))
-    sim = SimulatedRobot(world, seed=seed, realtime=realtime, config=config)
+    sim = SimulatedRobot(
+        world, seed=seed, realtime=realtime, config=config, description=description
+    )
     start = world.start
     if kind == "sim" and any(experiment.start_jitter):
         start = jittered(world.start, seed, experiment.start_jitter)
@@ -236,7 +246,7 @@ async def run(
     def finish(reason: str) -> RunResult:
         return _result(
             experiment, seed, robot, world, start, roster, sim, tracing, records, reason,
-            started, started_wall, duration, realtime, sonar_noise,
+            started, started_wall, duration, realtime, sonar_noise, str(model),
         )  # fmt: skip
 
     try:
@@ -251,11 +261,11 @@ async def run(
             server = await stack.enter_async_context(Server(tracing, seed=seed))
             tasks.create_task(_collect(server.subscribe(), records), name="trace-collector")
             hub = await stack.enter_async_context(SensorHub(server))
-            reactors = experiment.clients(world)
+            reactors = _clients(experiment, world, description)
             for reactor in reactors:
                 client = hub.attach(reactor).client
                 roster.append(ClientEntry(name=client.name, id=client.id, priority=client.priority))
-            view: LiveView | str | None = open_live_view(world) if live else None
+            view: LiveView | str | None = open_live_view(world, description) if live else None
             if isinstance(view, str):
                 print(f"live view off ({view}); the trace and figure go to files", file=sys.stderr)
             elif view is not None:
@@ -311,6 +321,7 @@ def _result(
     duration: float,
     realtime: bool,
     sonar_noise: bool,
+    model: str = "labmate",
 ) -> RunResult:
     """The run's result, its trace in memory, ending with ``reason``."""
     loop = asyncio.get_running_loop()
@@ -327,6 +338,7 @@ def _result(
             "realtime": realtime,
             "sonar_noise": sonar_noise,
             "start": list(start),
+            "model": model,
         },
     )
     truth: list[AnyRecord] = (
@@ -346,6 +358,15 @@ def _result(
     )
     result.failures = experiment.check(result)
     return result
+
+
+def _clients(
+    experiment: Experiment, world: World, description: RobotDescription
+) -> Sequence[Reactor]:
+    """The experiment's reactors for this robot (see :class:`Experiment`)."""
+    if len(inspect.signature(experiment.clients).parameters) >= 2:
+        return experiment.clients(world, description)
+    return experiment.clients(world)
 
 
 def _odometry(server: Server) -> Pose:
@@ -424,6 +445,9 @@ def _parser(experiment: Experiment) -> argparse.ArgumentParser:
         help=f"robot seconds (default {experiment.duration:g})",
     )
     parser.add_argument("--robot", default="sim", help="sim (default) or serial:PORT[@BAUD]")
+    parser.add_argument(
+        "--model", default="labmate", help="the robot: labmate (default), p3dx or a TOML file"
+    )
     parser.add_argument("--plot", type=Path, default=None, help="figure path (PNG)")
     parser.add_argument("--trace", type=Path, default=None, help="trace path (JSON lines)")
     parser.add_argument(
@@ -445,7 +469,8 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
     )
     try:
         parse_robot(args.robot)
-    except ValueError as error:
+        load_description(args.model)
+    except ValueError as error:  # DescriptionError included
         print(error, file=sys.stderr)
         return 2
     if args.robot != "sim":
@@ -463,13 +488,14 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
             seed=args.seed,
             duration=args.duration,
             robot=args.robot,
+            model=args.model,
             realtime=args.realtime,
             sonar_noise=not args.no_noise,
             quiet=args.quiet,
             progress=args.realtime or args.robot != "sim",
             live=args.realtime and not args.quiet,
         )
-    except (RobotError, WorldError) as error:
+    except (RobotError, WorldError, DescriptionError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
