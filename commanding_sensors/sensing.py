@@ -12,7 +12,8 @@ controller).
 
 The sensing cycle
 -----------------
-Each cycle reads the sonar ring (0.3 s on the LABMATE), then the state, the
+Each cycle reads the sonar ring (as long as the robot's firing schedule takes:
+0.3 s on the LABMATE, 0.32 s on the Pioneer 3-DX), then the state, the
 infrared sensors and the bumpers, keeps the state as the server's
 (:meth:`Server.note_state`) and publishes one :class:`Frame`.
 
