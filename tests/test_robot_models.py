@@ -259,3 +259,14 @@ def test_a_run_with_the_p3dx_records_its_model_and_draws_its_echoes() -> None:
 def test_an_unknown_model_is_refused_by_the_runner(capsys: pytest.CaptureFixture[str]) -> None:
     assert experiment1.main(experiment1.EXPERIMENT, ["--model", "pr2", "--quiet"]) == 2
     assert "'pr2': not a shipped one" in capsys.readouterr().err
+
+
+def test_the_emulator_serves_the_model_it_is_given() -> None:
+    from commanding_sensors.tooling.emulator import ROBOTS, parse_args
+
+    serving = ROBOTS["sim"](parse_args(["--model", "p3dx", "--experiment", "experiment2"]))
+    assert isinstance(serving.robot, SimulatedRobot)
+    assert serving.robot.description is P3DX and "simulated p3dx" in serving.about
+    default = ROBOTS["sim"](parse_args([]))
+    assert isinstance(default.robot, SimulatedRobot)
+    assert default.robot.description.name == "labmate"
