@@ -1,6 +1,7 @@
 """A statistics run: every experiment over N seeds with sonar noise on.
 
     python -m examples.campaign [--seeds N] [--first SEED] [--only experiment2]
+        [--model labmate | p3dx | FILE.toml]
 
 Prints one row per experiment: success rate, mean robot time, collisions, and how
 often each client was in control (its share of the time someone was).
@@ -26,8 +27,8 @@ def experiments(only: str | None = None) -> list[Experiment]:
     return [importlib.import_module(f"examples.{name}").EXPERIMENT for name in names]
 
 
-def campaign(experiment: Experiment, seeds: range) -> list[RunResult]:
-    return [run_sync(experiment, seed=seed) for seed in seeds]
+def campaign(experiment: Experiment, seeds: range, model: str = "labmate") -> list[RunResult]:
+    return [run_sync(experiment, seed=seed, model=model) for seed in seeds]
 
 
 def table(rows: list[tuple[Experiment, list[RunResult]]]) -> str:
@@ -67,12 +68,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=at_least_one, default=20, help="runs per experiment (20)")
     parser.add_argument("--first", type=int, default=1, help="first seed (1)")
     parser.add_argument("--only", choices=NAMES, default=None, help="one experiment only")
+    parser.add_argument("--model", default="labmate", help="labmate, p3dx or a TOML file")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.ERROR, format="%(message)s")
     started = time.perf_counter()
     rows = []
     for experiment in experiments(args.only):
-        rows.append((experiment, campaign(experiment, range(args.first, args.first + args.seeds))))
+        seeds = range(args.first, args.first + args.seeds)
+        rows.append((experiment, campaign(experiment, seeds, args.model)))
         print(f"... {experiment.name} done", file=sys.stderr)
     print(table(rows))
     print(f"({time.perf_counter() - started:.1f} s of wall time)")
