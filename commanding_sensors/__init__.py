@@ -20,6 +20,8 @@ the tooling nor matplotlib.  In the paper's words:
   :class:`DoorFinder`, and a :class:`Supervisor` that switches them;
 - :class:`Robot`: the low-level controller's interface, implemented by
   :class:`SimulatedRobot` (in-process) and :class:`SerialRobot` (RS-232);
+  :class:`RobotDescription` (:func:`load_description`): what a robot's body,
+  drive and sensors are;
 - :class:`CommandingSensorsError`: the base of every exception the library raises;
 - :mod:`commanding_sensors.clock`: real time or fast virtual time.
 """
@@ -36,6 +38,7 @@ from .clients import (
     goal_in_odometry,
 )
 from .commands import Command, CommandName, Outcome, Priority, Submission, Verdict
+from .description import DescriptionError, RobotDescription, load_description
 from .errors import CommandingSensorsError
 from .frames import Behaviour, Frame, Reactor, Status, status_of
 from .robot import (
@@ -94,6 +97,7 @@ __all__ = [
     "Control",
     "Decision",
     "DecisionTable",
+    "DescriptionError",
     "DoorFinder",
     "DumbSensor",
     "EmergencyExit",
@@ -116,6 +120,7 @@ __all__ = [
     "ReactionConfig",
     "Reactor",
     "Robot",
+    "RobotDescription",
     "RobotError",
     "RobotLimits",
     "RobotState",
@@ -139,6 +144,7 @@ __all__ = [
     "WorldError",
     "clock",
     "goal_in_odometry",
+    "load_description",
     "sonar_angles",
     "status_of",
 ]
