@@ -270,3 +270,15 @@ def test_the_emulator_serves_the_model_it_is_given() -> None:
     default = ROBOTS["sim"](parse_args([]))
     assert isinstance(default.robot, SimulatedRobot)
     assert default.robot.description.name == "labmate"
+
+
+def test_the_same_seed_gives_the_same_p3dx_run() -> None:
+    from commanding_sensors.tooling.trace import to_jsonl
+    from examples import experiment3
+
+    def records() -> str:
+        result = run_sync(experiment3.EXPERIMENT, seed=4, duration=20.0, model="p3dx")
+        return to_jsonl(result.trace.records)
+
+    first, second = records(), records()
+    assert first.count("\n") > 100 and first == second
