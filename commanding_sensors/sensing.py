@@ -249,11 +249,21 @@ class SensorHub:
         return readings
 
     def attach(
-        self, reactor: Reactor, *, name: str | None = None, priority: int | None = None
+        self,
+        reactor: Reactor,
+        *,
+        name: str | None = None,
+        priority: int | None = None,
+        hold: float | None = None,
+        max_speed: float | None = None,
+        max_turn_rate: float | None = None,
+        clamp: bool = False,
     ) -> Attached:
         """Run ``reactor`` as a server client: on each frame, ``reactor.react(frame)``
         and submit the command it returns (if any).  It is subscribed at once, so it
-        sees the very next frame.  Its lifecycle hooks (see
+        sees the very next frame.  ``hold``, ``max_speed``, ``max_turn_rate`` and
+        ``clamp`` are its stream settings (:meth:`Server.connect
+        <commanding_sensors.server.Server.connect>`).  Its lifecycle hooks (see
         :class:`~commanding_sensors.frames.Reactor`), if it has them: ``on_attach``
         now, before its client connects (an exception from it propagates and
         nothing is attached); ``on_detach`` once, when it stops reacting."""
@@ -276,7 +286,13 @@ class SensorHub:
 
         try:
             client = self.server.run_client(
-                name or reactor.name, behaviour, reactor.priority if priority is None else priority
+                name or reactor.name,
+                behaviour,
+                reactor.priority if priority is None else priority,
+                hold=hold,
+                max_speed=max_speed,
+                max_turn_rate=max_turn_rate,
+                clamp=clamp,
             )
         except BaseException:
             readings.close()

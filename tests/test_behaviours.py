@@ -303,3 +303,35 @@ def test_collision_avoidances_pieces_are_pure_functions() -> None:
     assert contact_response((True, False, False, True, False, False, False, False))[0] is (
         CommandName.STOP
     )
+
+
+def test_an_attached_reactor_takes_stream_settings() -> None:
+    """``hub.attach`` passes a reactor's hold and limits on to its client: a
+    teleop-like reactor with a hold masks a lower-priority one while it streams,
+    and its over-fast command is clamped to its limit."""
+
+    class Streaming:
+        def __init__(self, name: str, priority: int, speed: float) -> None:
+            self.name, self.priority, self.speed = name, priority, speed
+
+        def react(self, frame: Frame) -> Command | None:
+            return Command.velocity(self.speed, 0.0)
+
+    async def body() -> tuple[list[tuple[str, float]], bool]:
+        async with Server(RecordingRobot()) as server, SensorHub(server) as hub:
+            hub.attach(Streaming("teleop", 1, 0.9), hold=1.0, max_speed=0.5, clamp=True)
+            hub.attach(Streaming("navigator", 9, 0.2))
+            await asyncio.sleep(2.0)
+            holding = server.client("teleop").holding
+            executed = [
+                (d.winner.client, d.winner.command.linear)
+                for d in server.history
+                if d.winner is not None
+            ]
+            return executed, holding
+
+    executed, holding = clock.run(body())
+    assert holding
+    assert executed, "nothing was executed"
+    assert {name for name, _ in executed} == {"teleop"}
+    assert all(linear == 0.5 for _, linear in executed)
