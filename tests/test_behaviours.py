@@ -317,7 +317,7 @@ def test_an_attached_reactor_takes_stream_settings() -> None:
         def react(self, frame: Frame) -> Command | None:
             return Command.velocity(self.speed, 0.0)
 
-    async def body() -> tuple[list[tuple[str, float]], bool]:
+    async def body() -> tuple[list[tuple[str, float | None]], bool]:
         async with Server(RecordingRobot()) as server, SensorHub(server) as hub:
             hub.attach(Streaming("teleop", 1, 0.9), hold=1.0, max_speed=0.5, clamp=True)
             hub.attach(Streaming("navigator", 9, 0.2))
