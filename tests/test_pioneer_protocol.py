@@ -208,8 +208,11 @@ def test_the_connection_syncs_opens_and_recovers_a_robot_left_open() -> None:
     assert c.timeout() == [encode_command(Op.SYNC0)]
     c.receive(Packet(0))
     assert c.receive(Packet(2)) == [encode_command(Op.SYNC0)]  # out of turn
-    c.receive(Packet(0)), c.receive(Packet(1)), c.receive(Packet(2))
-    assert c.timeout() == [] and c.state is State.IDLE  # open, no SIP: lost
+    for echo in (0, 1, 2):
+        c.receive(Packet(echo))
+    assert c.state == State.OPEN
+    assert c.timeout() == []  # open, no SIP: lost
+    assert c.state == State.IDLE
 
 
 def test_every_state_but_closed_has_a_way_out() -> None:
