@@ -210,9 +210,14 @@ def test_the_connection_syncs_opens_and_recovers_a_robot_left_open() -> None:
     assert c.receive(Packet(2)) == [encode_command(Op.SYNC0)]  # out of turn
     for echo in (0, 1, 2):
         c.receive(Packet(echo))
-    assert c.state == State.OPEN
+    assert state_of(c) is State.OPEN
     assert c.timeout() == []  # open, no SIP: lost
-    assert c.state == State.IDLE
+    assert state_of(c) is State.IDLE
+
+
+def state_of(connection: Connection) -> State:
+    """(A call, so the type checker does not keep an earlier narrowing.)"""
+    return connection.state
 
 
 def test_every_state_but_closed_has_a_way_out() -> None:
