@@ -30,7 +30,7 @@ import contextlib
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from types import TracebackType
 from typing import Self
@@ -69,6 +69,10 @@ RESET_TOLERANCE_MM = 50.0
 STILL = 0.01
 
 
+_OP_NAMES = {int(op): op.name for op in Op}
+"""(An alias has no name of its own: 0 is PULSE, also as SYNC0.)"""
+
+
 class LinkState(StrEnum):
     CONNECTING = "connecting"
     UP = "up"
@@ -81,6 +85,8 @@ class PioneerStats:
     """Counted since the driver was made."""
 
     packets_sent: int = 0
+    sent: dict[str, int] = field(default_factory=dict)
+    """Packets sent, by command name (``PULSE``, ``VEL``, ...)."""
     sips: int = 0
     checksum_errors: int = 0
     skipped_bytes: int = 0
@@ -216,9 +222,12 @@ class PioneerRobot:
         transport = self._transport
         if transport is None:
             return
+        sent = self.stats.sent
         for packet in packets:
             transport.write(packet)
             self.stats.packets_sent += 1
+            name = _OP_NAMES.get(packet[3], str(packet[3]))
+            sent[name] = sent.get(name, 0) + 1
         if packets:
             self._last_sent = asyncio.get_running_loop().time()
 

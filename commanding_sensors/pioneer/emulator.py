@@ -44,6 +44,8 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 8101
 """The TCP port MobileSim and AMRISim serve their first robot on."""
 BATTERY_DECIVOLTS = 130
+SESSION_END = 0x100
+"""Not a command: the job that stops the robot when a session ends."""
 MAX_READINGS = 32
 """Sonar readings in one SIP at most (the packet's 200 bytes hold more)."""
 
@@ -62,7 +64,7 @@ class EmulatorStats:
     """Intact packets received."""
     checksum_errors: int = 0
     commands: dict[str, int] = field(default_factory=dict)
-    """Commands carried out, by name."""
+    """Commands carried out, by name (each as often as it arrived intact)."""
     sips: int = 0
     watchdog_stops: int = 0
     sessions: int = 0
@@ -179,7 +181,7 @@ class ArcosEmulator:
         if was_open:
             log.info("emulator: closed (%s): stopping the robot", why)
             with contextlib.suppress(asyncio.QueueFull):
-                self._jobs.put_nowait((Op.STOP, None))
+                self._jobs.put_nowait((SESSION_END, None))
 
     # ---- carrying out -----------------------------------------------------------------
 
@@ -208,6 +210,9 @@ class ArcosEmulator:
     async def _carry_out(self, op: int, arg: int | bytes | None) -> None:
         robot = self.robot
         value = arg if isinstance(arg, int) else 0
+        if op == SESSION_END:
+            await robot.stop()
+            return
         self._count(op)
         if op in (Op.STOP, Op.ESTOP):
             self._vel = self._rvel = 0.0

@@ -1,9 +1,14 @@
 """A fault-injecting relay: a "cable" between a port and a new pseudo-terminal
-that corrupts, drops, delays or cuts bytes at given rates, seeded.
+(or a TCP port it listens on) that corrupts, drops, delays or cuts bytes at given
+rates, seeded.
 
 ::
 
-    driver <-> relay.path (a new pty) <-> relay <-> upstream port <-> emulator
+    driver <-> relay.path (a new pty, or tcp://HOST:PORT) <-> relay <-> upstream <-> emulator
+
+The upstream is a pyserial URL, a device path or ``tcp://HOST:PORT``; with
+``listen=(HOST, PORT)`` the host's side is a TCP server (one host at a time: a new
+connection replaces the last) instead of a pty.
 
 Each direction draws from its own random generator, seeded from ``seed``, and
 makes the same number of draws for every byte, so *which* bytes are hit depends
@@ -16,7 +21,7 @@ both directions for ``cut_time`` seconds.  :meth:`FaultyRelay.cut` and
 :meth:`~FaultyRelay.restore` cut the line by hand.
 
 ``python -m commanding_sensors.serial.relay UPSTREAM --corrupt 0.01`` runs one and
-prints the new port's path.
+prints the new port's path (``--listen HOST:PORT`` for TCP).
 """
 
 from __future__ import annotations
@@ -137,16 +142,27 @@ class FaultyRelay:
     side) and a new pseudo-terminal (:attr:`path`: the host's side), with
     :class:`Faults`.  Setting :attr:`faults` sets both directions;
     :attr:`to_robot` and :attr:`to_host` set one each, at any time.
+    ``listen``: serve the host's side on this TCP ``(host, port)`` (port 0: any free
+    one; :attr:`path` is then ``tcp://host:port``) instead of a new pty.
     Use as ``async with FaultyRelay(port) as relay:``."""
 
     def __init__(
-        self, upstream: str, faults: Faults | None = None, *, seed: int = 0, baudrate: int = 9600
+        self,
+        upstream: str,
+        faults: Faults | None = None,
+        *,
+        seed: int = 0,
+        baudrate: int = 9600,
+        listen: tuple[str, int] | None = None,
     ) -> None:
         self.upstream = upstream
         self.baudrate = baudrate
         self.stats = RelayStats()
-        self.pty = PseudoTerminal()
-        self.path = self.pty.path
+        self.listen = listen
+        self.pty: PseudoTerminal | None = PseudoTerminal() if listen is None else None
+        self.path = self.pty.path if self.pty is not None else ""
+        """Where the host connects: the pty's path, or ``tcp://host:port`` once entered."""
+        self._server: asyncio.Server | None = None
         self._cut_until = 0.0
         self._up = _Direction(self, random.Random(seed * 2), self.stats.to_robot)
         self._down = _Direction(self, random.Random(seed * 2 + 1), self.stats.to_host)
@@ -200,15 +216,26 @@ class FaultyRelay:
             self.lost.set()
 
     async def __aenter__(self) -> Self:
+        upstream = self.upstream
+        if upstream.startswith("tcp://"):
+            upstream = "socket://" + upstream.removeprefix("tcp://")
         try:
-            up = await open_link(self.upstream, self._down.push, self._lost, baudrate=self.baudrate)
+            up = await open_link(upstream, self._down.push, self._lost, baudrate=self.baudrate)
             self._links.append(up)
-            down = await open_link(self.pty, self._up.push, self._lost)
-            self._links.append(down)
+            self._up.out = up
+            if self.pty is not None:
+                down = await open_link(self.pty, self._up.push, self._lost)
+                self._links.append(down)
+                self._down.out = down
+            else:
+                assert self.listen is not None
+                loop = asyncio.get_running_loop()
+                self._server = await loop.create_server(lambda: _TcpHost(self), *self.listen)
+                host, port = self._server.sockets[0].getsockname()[:2]
+                self.path = f"tcp://{host}:{port}"
         except BaseException:
             await self.aclose()
             raise
-        self._up.out, self._down.out = up, down
         return self
 
     async def __aexit__(
@@ -220,14 +247,65 @@ class FaultyRelay:
         await self.aclose()
 
     async def aclose(self) -> None:
+        _TcpHost.drop(self)
         self._up.close()
         self._down.close()
         self._up.out = self._down.out = None
         for link in self._links:
             link.close()
         self._links.clear()
+        if self._server is not None:
+            self._server.close()
+            await self._server.wait_closed()
+            self._server = None
         await asyncio.sleep(0)
-        self.pty.close()
+        if self.pty is not None:
+            self.pty.close()
+
+
+class _TcpHost(asyncio.Protocol):
+    """The host's side over TCP: the newest connection is the one relayed."""
+
+    def __init__(self, relay: FaultyRelay) -> None:
+        self.relay = relay
+        self.transport: asyncio.Transport | None = None
+
+    @staticmethod
+    def drop(relay: FaultyRelay) -> None:
+        """Close the connection ``relay`` relays, if any."""
+        current = relay._down.out
+        relay._down.out = None
+        if isinstance(current, _TcpLink):
+            current.close()
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        assert isinstance(transport, asyncio.Transport)
+        _TcpHost.drop(self.relay)
+        self.transport = transport
+        self.relay._down.out = _TcpLink(self, transport)
+
+    def data_received(self, data: bytes) -> None:
+        out = self.relay._down.out
+        if isinstance(out, _TcpLink) and out.host is self:
+            self.relay._up.push(data)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        out = self.relay._down.out
+        if isinstance(out, _TcpLink) and out.host is self:
+            self.relay._down.out = None
+
+
+class _TcpLink:
+    def __init__(self, host: _TcpHost, transport: asyncio.Transport) -> None:
+        self.host = host
+        self.transport = transport
+
+    def write(self, data: bytes) -> None:
+        if not self.transport.is_closing():
+            self.transport.write(data)
+
+    def close(self) -> None:
+        self.transport.close()
 
 
 async def _main(args: argparse.Namespace) -> None:
@@ -243,7 +321,14 @@ async def _main(args: argparse.Namespace) -> None:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
-    async with FaultyRelay(args.upstream, faults, seed=args.seed, baudrate=args.baudrate) as relay:
+    listen = None
+    if args.listen:
+        host, _, port = args.listen.rpartition(":")
+        listen = (host or "127.0.0.1", int(port))
+    relay = FaultyRelay(
+        args.upstream, faults, seed=args.seed, baudrate=args.baudrate, listen=listen
+    )
+    async with relay:
         print(relay.path, flush=True)
         waiters = [asyncio.ensure_future(stop.wait()), asyncio.ensure_future(relay.lost.wait())]
         await asyncio.wait(waiters, return_when=asyncio.FIRST_COMPLETED)
@@ -257,7 +342,8 @@ def main(argv: list[str] | None = None) -> None:
         prog="python -m commanding_sensors.serial.relay",
         description="Relay a serial port to a new pty with injected faults; print its path.",
     )
-    parser.add_argument("upstream", help="pyserial URL or device path to relay")
+    parser.add_argument("upstream", help="pyserial URL, device path or tcp://HOST:PORT to relay")
+    parser.add_argument("--listen", help="serve the host's side on TCP HOST:PORT, not a new pty")
     parser.add_argument("--baudrate", type=int, default=9600)
     parser.add_argument("--seed", type=int, default=0)
     for name in ("corrupt", "drop", "delay", "cut"):

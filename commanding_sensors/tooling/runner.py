@@ -6,7 +6,8 @@ simulator or on a serial robot and returns a :class:`RunResult` with the trace i
 memory; :func:`main` is the command line every ``examples.experimentN`` shares::
 
     python -m examples.experiment1 [--seed N] [--realtime] [--duration S]
-        [--robot sim | serial:PORT[@BAUD]] [--plot PATH] [--trace PATH] [--quiet]
+        [--robot sim | serial:PORT[@BAUD] | pioneer:PORT[@BAUD] | pioneer:tcp://HOST:PORT]
+        [--plot PATH] [--trace PATH] [--quiet]
 
 It prints the client roster, one line per verdict in the paper's style
 (``Accepted TURN-LEFT from 1``), then a summary.  Copy an example to make your own.
@@ -172,15 +173,19 @@ def jittered(start: Pose, seed: int, jitter: tuple[float, float]) -> Pose:
 
 
 def parse_robot(spec: str) -> tuple[str, str | None, int]:
-    """``sim`` or ``serial:PORT[@BAUD]`` -> (kind, port, baud)."""
+    """``sim``, ``serial:PORT[@BAUD]`` or ``pioneer:PORT[@BAUD]`` (ARCOS; PORT may be
+    ``tcp://HOST:PORT``) -> (kind, port, baud)."""
     if spec == "sim":
         return "sim", None, 0
-    if spec.startswith("serial:") and len(spec) > len("serial:"):
-        port, _, baud = spec[len("serial:") :].partition("@")
-        if baud and not baud.isdigit():
-            raise ValueError(f"--robot: baud rate {baud!r} is not a number")
-        return "serial", port, int(baud) if baud else 9600
-    raise ValueError(f"--robot: {spec!r} is neither 'sim' nor 'serial:PORT[@BAUD]'")
+    for kind in ("serial", "pioneer"):
+        if spec.startswith(f"{kind}:") and len(spec) > len(kind) + 1:
+            port, _, baud = spec[len(kind) + 1 :].partition("@")
+            if baud and not baud.isdigit():
+                raise ValueError(f"--robot: baud rate {baud!r} is not a number")
+            return kind, port, int(baud) if baud else 9600
+    raise ValueError(
+        f"--robot: {spec!r} is neither 'sim', 'serial:PORT[@BAUD]' nor 'pioneer:PORT[@BAUD]'"
+    )
 
 
 async def run(
@@ -213,6 +218,11 @@ async def run(
     low_level: Robot
     if kind == "sim":
         low_level = sim
+    elif kind == "pioneer":
+        from ..pioneer import PioneerRobot
+
+        assert port is not None
+        low_level = PioneerRobot(port, baud)
     else:
         from ..serial import SerialRobot
 
@@ -423,7 +433,11 @@ def _parser(experiment: Experiment) -> argparse.ArgumentParser:
         default=None,
         help=f"robot seconds (default {experiment.duration:g})",
     )
-    parser.add_argument("--robot", default="sim", help="sim (default) or serial:PORT[@BAUD]")
+    parser.add_argument(
+        "--robot",
+        default="sim",
+        help="sim (default), serial:PORT[@BAUD], pioneer:PORT[@BAUD] or pioneer:tcp://HOST:PORT",
+    )
     parser.add_argument("--plot", type=Path, default=None, help="figure path (PNG)")
     parser.add_argument("--trace", type=Path, default=None, help="trace path (JSON lines)")
     parser.add_argument(
