@@ -22,24 +22,28 @@ SENSORS = {"sensors"}
 CLIENTS = {"clients"}
 SIM = {"sim"}
 SERIAL = {"serial"}
+PIONEER = {"pioneer"}
 # The experiment tooling, the top layer: its subpackage and the command-line entry points.
 TOOLING = {"tooling", "__main__", "emulator", "testing"}
 
-ABOVE_MODELS = CORE | SERVER | SENSING | SENSORS | CLIENTS | SIM | SERIAL | TOOLING
+CONTROLLERS = SIM | SERIAL | PIONEER
+ABOVE_MODELS = CORE | SERVER | SENSING | SENSORS | CLIENTS | CONTROLLERS | TOOLING
 
 FORBIDDEN: dict[str, set[str]] = {
     # the models know nothing but each other
     **{m: ABOVE_MODELS for m in MODELS},
     # the arbitration core and the handles: models only
-    **{m: SERVER | SENSING | SENSORS | CLIENTS | SIM | SERIAL | TOOLING for m in CORE},
-    "server": SENSING | SENSORS | CLIENTS | SIM | SERIAL | TOOLING,
-    "sensing": SENSORS | CLIENTS | SIM | SERIAL | TOOLING,
+    **{m: SERVER | SENSING | SENSORS | CLIENTS | CONTROLLERS | TOOLING for m in CORE},
+    "server": SENSING | SENSORS | CLIENTS | CONTROLLERS | TOOLING,
+    "sensing": SENSORS | CLIENTS | CONTROLLERS | TOOLING,
     # sensor models and the paper's clients read frames; they do not need the server
-    "sensors": CORE | SERVER | SENSING | CLIENTS | SIM | SERIAL | TOOLING,
-    "clients": CORE | SERVER | SENSING | SIM | SERIAL | TOOLING,
+    "sensors": CORE | SERVER | SENSING | CLIENTS | CONTROLLERS | TOOLING,
+    "clients": CORE | SERVER | SENSING | CONTROLLERS | TOOLING,
     # the low-level controllers implement the robot interface and nothing above it
-    "sim": CORE | SERVER | SENSING | SENSORS | CLIENTS | SERIAL | TOOLING,
-    "serial": CORE | SERVER | SENSING | SENSORS | CLIENTS | TOOLING,
+    "sim": CORE | SERVER | SENSING | SENSORS | CLIENTS | SERIAL | PIONEER | TOOLING,
+    "serial": CORE | SERVER | SENSING | SENSORS | CLIENTS | PIONEER | TOOLING,
+    # the Pioneer (ARCOS) controller: models only, beside the simulator and the serial link
+    "pioneer": CORE | SERVER | SENSING | SENSORS | CLIENTS | SIM | SERIAL | TOOLING,
 }
 
 # Known exceptions, each with its reason; the list only shrinks.
