@@ -17,6 +17,15 @@ command now and then; the resident set's growth after warm-up, in bytes per 1,00
 requests.  Target: flat (a few hundred bytes per 1,000 requests is the allocator's
 noise, not a leak; the 286 MB of issue 9 was 900,000 bytes per 1,000).
 
+ARCOS (issue 11): the Pioneer driver and the ARCOS emulator (the simulator behind
+it) over a pty.  ARCOS acknowledges nothing: a command's round trip is from
+``execute`` to the first SIP that reflects it, which mostly waits for the next SIP
+(one every 100 ms).  The software's part is measured leg by leg on the one event
+loop: from ``execute`` to the emulator handing the command to the robot, and from
+the emulator starting the confirming SIP to the driver having decoded it.  Its
+share is reported against the 100 ms SIP period and against the wire time of the
+command and the SIP at 9600 and 115200 baud.
+
     python -m benchmarks.serial
 """
 
@@ -31,7 +40,10 @@ import time
 from collections.abc import Awaitable, Callable
 from typing import Any
 
-from commanding_sensors import Command
+from commanding_sensors import Command, RobotState, World
+from commanding_sensors.pioneer import PioneerRobot
+from commanding_sensors.pioneer import serve as serve_arcos
+from commanding_sensors.pioneer.protocol import Op, encode_command
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import BITS_PER_BYTE, SerialRobot
 from commanding_sensors.serial.emulator import serve
@@ -121,6 +133,81 @@ async def memory(rounds: int = MEMORY_ROUNDS) -> dict[str, Any]:
     }
 
 
+ARCOS_ROUNDS = 60
+SIP_PERIOD = 0.1
+
+
+class Timed:
+    """The simulator, with the times the emulator called it: when it carried out
+    each command, and when it started each SIP (its ``read_state``)."""
+
+    def __init__(self, robot: SimulatedRobot) -> None:
+        self.robot = robot
+        self.limits = robot.limits
+        self.executed: list[float] = []
+        self.sip_started: list[float] = []
+
+    async def execute(self, command: Command) -> None:
+        self.executed.append(asyncio.get_running_loop().time())
+        await self.robot.execute(command)
+
+    async def stop(self) -> None:
+        await self.robot.stop()
+
+    async def read_state(self) -> RobotState:
+        self.sip_started.append(asyncio.get_running_loop().time())
+        return await self.robot.read_state()
+
+    async def read_sonars(self) -> Any:
+        return await self.robot.read_sonars()
+
+    async def read_infrared(self) -> Any:
+        return await self.robot.read_infrared()
+
+    async def read_bumpers(self) -> Any:
+        return await self.robot.read_bumpers()
+
+
+async def arcos(rounds: int = ARCOS_ROUNDS) -> dict[str, Any]:
+    """A command's round trip over ARCOS, and the software's share of it."""
+    world = World.from_toml("examples/worlds/hallway.toml")
+    sim = SimulatedRobot(world, seed=1, realtime=True)
+    timed = Timed(sim)
+    loop = asyncio.get_running_loop()
+    trips, software = [], []
+    async with sim, serve_arcos(timed) as served, PioneerRobot(served.path) as driver:
+        for i in range(rounds):
+            command = Command.velocity(0.0, 0.3 if i % 2 else -0.3)  # in place
+            before = len(timed.executed)
+            start = loop.time()
+            await driver.execute(command)
+            confirmed = (await driver.read_state()).time
+            executed = timed.executed[before]
+            sip_start = max(t for t in timed.sip_started if t <= confirmed)
+            trips.append(confirmed - start)
+            software.append((executed - start) + (confirmed - sip_start))
+            await asyncio.sleep(0.05)
+        sip_bytes = driver.stats.bytes_received / max(1, driver.stats.sips)
+        assert driver.stats.unconfirmed == 0
+    command_bytes = len(encode_command(Op.VEL, 0)) + len(encode_command(Op.RVEL, -17))
+    p50, p99 = statistics.median(software), statistics.quantiles(software, n=100)[98]
+    out: dict[str, Any] = {
+        "round_trip_p50_ms": round(statistics.median(trips) * 1e3, 2),
+        "round_trip_p99_ms": round(statistics.quantiles(trips, n=100)[98] * 1e3, 2),
+        "software_p50_ms": round(p50 * 1e3, 3),
+        "software_p99_ms": round(p99 * 1e3, 3),
+        "sip_period_ms": SIP_PERIOD * 1e3,
+        "software_share_of_sip_period_p99": round(p99 / SIP_PERIOD, 4),
+        "command_bytes": command_bytes,
+        "sip_bytes_mean": round(sip_bytes, 1),
+    }
+    for baud in BAUDS:
+        wire = (command_bytes + sip_bytes) * BITS_PER_BYTE / baud
+        out[f"wire_ms_{baud}"] = round(wire * 1e3, 2)
+        out[f"software_share_of_wire_p99_{baud}"] = round(p99 / wire, 4)
+    return out
+
+
 async def main() -> dict[str, Any]:
     robot = RecordingRobot(keep=False)
     async with serve(robot, watchdog=None) as served:
@@ -148,6 +235,7 @@ async def main() -> dict[str, Any]:
         for baud, share in TARGETS.items()
     )
     result["memory"] = await memory()
+    result["arcos"] = await arcos()
     return result
 
 

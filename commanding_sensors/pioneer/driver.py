@@ -87,6 +87,7 @@ class PioneerStats:
     packets_sent: int = 0
     sent: dict[str, int] = field(default_factory=dict)
     """Packets sent, by command name (``PULSE``, ``VEL``, ...)."""
+    bytes_received: int = 0
     sips: int = 0
     checksum_errors: int = 0
     skipped_bytes: int = 0
@@ -233,6 +234,7 @@ class PioneerRobot:
 
     def _on_data(self, data: bytes) -> None:
         now = asyncio.get_running_loop().time()
+        self.stats.bytes_received += len(data)
         for packet in self.decoder.feed(data, now):
             before = self.connection.state
             out = self.connection.receive(packet)
