@@ -41,6 +41,7 @@ from collections.abc import Awaitable, Callable
 from typing import Any
 
 from commanding_sensors import Command, RobotState, World
+from commanding_sensors.description import load_description
 from commanding_sensors.pioneer import PioneerRobot
 from commanding_sensors.pioneer import serve as serve_arcos
 from commanding_sensors.pioneer.protocol import Op, encode_command
@@ -171,7 +172,7 @@ class Timed:
 async def arcos(rounds: int = ARCOS_ROUNDS) -> dict[str, Any]:
     """A command's round trip over ARCOS, and the software's share of it."""
     world = World.from_toml("examples/worlds/hallway.toml")
-    sim = SimulatedRobot(world, seed=1, realtime=True)
+    sim = SimulatedRobot(world, seed=1, realtime=True, description=load_description("p3dx"))
     timed = Timed(sim)
     loop = asyncio.get_running_loop()
     trips, software = [], []

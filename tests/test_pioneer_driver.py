@@ -13,17 +13,19 @@ import pytest
 import serial_asyncio
 
 from commanding_sensors import Command
+from commanding_sensors.description import load_description
 from commanding_sensors.pioneer import LinkState, PioneerRobot, serve
 from commanding_sensors.pioneer.protocol import Op, encode_command
 from commanding_sensors.robot import Motion, RobotError, RobotState
 from commanding_sensors.sim import SimulatedRobot, World
 
 WORLD = "examples/worlds/hallway.toml"
+P3DX = load_description("p3dx")
 WAIT = 10.0
 
 
 def simulator() -> SimulatedRobot:
-    return SimulatedRobot(World.from_toml(WORLD), seed=1, realtime=True)
+    return SimulatedRobot(World.from_toml(WORLD), seed=1, realtime=True, description=P3DX)
 
 
 async def until(condition: Callable[[], bool], what: str) -> None:

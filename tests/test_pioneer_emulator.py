@@ -13,11 +13,13 @@ from contextlib import asynccontextmanager
 import pytest
 import serial_asyncio
 
+from commanding_sensors.description import load_description
 from commanding_sensors.pioneer.emulator import serve
 from commanding_sensors.robot import Motion
 from commanding_sensors.sim import SimulatedRobot, World
 
 WORLD = "examples/worlds/hallway.toml"
+P3DX = load_description("p3dx")
 WAIT = 10.0
 """Seconds to wait for anything over real I/O (a busy machine is slow)."""
 
@@ -113,7 +115,7 @@ async def client(where: str) -> AsyncIterator[RawClient]:
 
 @pytest.mark.parametrize("transport", ["pty", "tcp"])
 async def test_a_client_written_from_the_facts_drives_the_emulator(transport: str) -> None:
-    robot = SimulatedRobot(World.from_toml(WORLD), seed=1, realtime=True)
+    robot = SimulatedRobot(World.from_toml(WORLD), seed=1, realtime=True, description=P3DX)
     tcp = ("127.0.0.1", 0) if transport == "tcp" else None
     async with robot, serve(robot, tcp) as served, client(served.path) as c:
         # Sync: each SYNC echoed; SYNC2's echo names the robot.

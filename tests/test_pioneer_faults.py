@@ -11,12 +11,14 @@ from collections.abc import Callable
 import pytest
 
 from commanding_sensors import Command
+from commanding_sensors.description import load_description
 from commanding_sensors.pioneer import LinkState, PioneerRobot, serve
 from commanding_sensors.robot import Motion, RobotError
 from commanding_sensors.serial.relay import Faults, FaultyRelay
 from commanding_sensors.sim import SimulatedRobot, World
 
 WORLD = "examples/worlds/hallway.toml"
+P3DX = load_description("p3dx")
 WAIT = 10.0
 MOTION = ("VEL", "RVEL", "DHEAD", "SETO", "ESTOP", "STOP")
 
@@ -42,7 +44,7 @@ async def until(condition: Callable[[], bool]) -> None:
 async def test_under_the_relays_faults_the_robot_ends_stopped_and_nothing_runs_twice(
     transport: str,
 ) -> None:
-    sim = SimulatedRobot(World.from_toml(WORLD), seed=1, realtime=True)
+    sim = SimulatedRobot(World.from_toml(WORLD), seed=1, realtime=True, description=P3DX)
     tcp = ("127.0.0.1", 0) if transport == "tcp" else None
     listen = ("127.0.0.1", 0) if transport == "tcp" else None
     faults = Faults(corrupt=0.002, drop=0.002)

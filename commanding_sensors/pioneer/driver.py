@@ -36,6 +36,7 @@ from types import TracebackType
 from typing import Self
 
 from ..commands import Command, CommandName
+from ..description import RobotDescription, load_description
 from ..robot import (
     BumperState,
     InfraredScan,
@@ -49,7 +50,7 @@ from ..robot import (
 from .connection import Connection, State
 from .link import Transport, open_transport, split_tcp
 from .protocol import Op, PacketDecoder, encode_command
-from .sip import P3DX, ArcosParams, Odometry, Sip, decode_sip, velocities
+from .sip import P3DX, ArcosParams, Odometry, Sip, bumper_bits, decode_sip, velocities
 
 __all__ = ["HOSTBAUD_CODES", "LinkState", "PioneerRobot", "PioneerStats"]
 
@@ -125,8 +126,9 @@ class PioneerRobot:
     ``port``: ``tcp://host:port`` or a serial device / pyserial URL, opened at
     ``baudrate`` (9600 is every Pioneer's start); ``switch_baud``: after opening,
     ask the robot for this rate with HOSTBAUD (serial only; reverts when no SIP
-    comes at the new rate).  ``params``: the robot's conversion factors and sensor
-    counts (the P3-DX's by default).  ``sip_timeout``: seconds without a SIP after
+    comes at the new rate).  ``description``: the robot (its sonars, bumpers and
+    limits; the shipped ``p3dx`` by default); ``params``: its firmware's conversion
+    factors (the P3-DX's by default).  ``sip_timeout``: seconds without a SIP after
     which the link is down.  ``pulse``: seconds of silence before a ``PULSE``.
     ``confirm_timeout``: how long a command waits for a SIP that reflects it.
     ``backoff``: first and longest wait between reconnections.
@@ -140,11 +142,12 @@ class PioneerRobot:
         baudrate: int = 9600,
         *,
         switch_baud: int | None = None,
+        description: RobotDescription | None = None,
         params: ArcosParams = P3DX,
         limits: RobotLimits | None = None,
         sip_timeout: float = 1.0,
         pulse: float = 0.5,
-        confirm_timeout: float = 0.6,
+        confirm_timeout: float = 1.0,
         sync_timeout: float = 1.0,
         backoff: tuple[float, float] = (0.2, 5.0),
         connect_timeout: float = 10.0,
@@ -157,17 +160,24 @@ class PioneerRobot:
         self.baudrate = baudrate
         self.switch_baud = switch_baud
         self.params = params
-        self.limits = limits or RobotLimits(
-            max_speed=params.max_speed_mm / 1000,
-            max_angular=math.radians(params.max_rotation_deg),
-            min_turn=1.0,
-            max_turn=180.0,
-        )
-        """What the robot can do (the server checks commands against these):
-        DHEAD carries whole degrees, a turn of at most half a turn."""
+        self.description = description or load_description("p3dx")
+        if limits is None:
+            own = self.description.robot_limits()
+            limits = RobotLimits(
+                max_speed=min(own.max_speed, params.max_speed_mm / 1000),
+                max_angular=min(own.max_angular, math.radians(params.max_rotation_deg)),
+                min_turn=max(own.min_turn, 1.0),
+                max_turn=min(own.max_turn, 180.0),
+            )
+        self.limits = limits
+        """What the robot can do (the server checks commands against these): the
+        description's, within the firmware's maxima; DHEAD carries whole degrees,
+        a turn of at most half a turn."""
         self.sip_timeout = sip_timeout
         self.pulse = pulse
         self.confirm_timeout = confirm_timeout
+        self.stop_confirm_timeout = min(confirm_timeout, 0.4)
+        """How long :meth:`stop` waits for its SIP: within the server's stop bound."""
         self.sync_timeout = sync_timeout
         self.backoff = backoff
         self.connect_timeout = connect_timeout
@@ -184,14 +194,19 @@ class PioneerRobot:
         self._why = "not opened yet"
         self._seen: _Seen | None = None
         self._last_sent = 0.0
-        self._ranges = [math.inf] * params.sonars
-        self._fired = [0.0] * params.sonars
+        sonars = len(self.description.sonars)
+        self._ranges = [math.inf] * sonars
+        self._fired = [0.0] * sonars
+        self._bumpers = bumper_bits(self.description)
         self._sonar_seq = 0
         self._checks: list[tuple[Check, asyncio.Future[None]]] = []
         self._turn: tuple[float, bool] | None = None
         """A DHEAD in progress: its target heading (rad) and whether rotation was seen."""
         self._resetting = False
         self._connected_once = False
+        self._setpoint: tuple[float | None, float | None] = (0.0, 0.0)
+        """The speeds (m/s, rad/s) the robot was last confirmed to be set to
+        (``None``: not known, after a command no SIP confirmed)."""
 
     @property
     def name(self) -> str:
@@ -284,6 +299,7 @@ class PioneerRobot:
         # A reconnection goes on from the last known pose (the robot was stopped).
         self.odometry.rebase(self.odometry.pose if self._connected_once else Pose(0, 0, 0))
         self._seen = None
+        self._setpoint = (0.0, 0.0)  # opening (after CLOSE, or a watchdog stop): at rest
         self.connection = Connection()
         self.stats.syncs += 1
         self._send(self.connection.start())
@@ -417,51 +433,72 @@ class PioneerRobot:
         degrees = max(1, round(command.angle))
         return [encode_command(Op.DHEAD, degrees if name is CommandName.TURN_LEFT else -degrees)]
 
+    def _targets(self, command: Command) -> tuple[float | None, float | None]:
+        """The set points (m/s, rad/s; ``None``: unchanged) ``command`` gives the
+        robot, as the wire rounds them."""
+        name = command.name
+        if name is CommandName.STOP:
+            return 0.0, 0.0
+        if name in (CommandName.GO_FRWD, CommandName.GO_BKWD):
+            assert command.speed is not None
+            sign = 1 if name is CommandName.GO_FRWD else -1
+            return sign * round(command.speed * 1000) / 1000, None
+        if name is CommandName.VELOCITY:
+            assert command.linear is not None and command.angular is not None
+            return (
+                round(command.linear * 1000) / 1000,
+                math.radians(round(math.degrees(command.angular))),
+            )
+        if name in (CommandName.TURN_LEFT, CommandName.TURN_RIGHT):
+            return None, 0.0  # the heading servo ends the turn at rest
+        return None, None
+
     def _check_for(self, command: Command, before: _Seen) -> Check:
         """What a SIP shows once the robot has taken ``command``."""
         name = command.name
         if name is CommandName.RESET:
             return lambda seen: self._looks_reset(seen.sip)
-        if name is CommandName.STOP:
-            return self._speeds_towards(before, 0.0, 0.0)
-        if name in (CommandName.GO_FRWD, CommandName.GO_BKWD):
-            assert command.speed is not None
-            sign = 1 if name is CommandName.GO_FRWD else -1
-            return self._speeds_towards(before, sign * round(command.speed * 1000) / 1000, None)
-        if name is CommandName.VELOCITY:
-            assert command.linear is not None and command.angular is not None
-            linear = round(command.linear * 1000) / 1000
-            angular = math.radians(round(math.degrees(command.angular)))
-            return self._speeds_towards(before, linear, angular)
-        assert command.angle is not None
-        degrees = max(1, round(command.angle))
-        turn = math.radians(degrees if name is CommandName.TURN_LEFT else -degrees)
-        target = self.params.angle_conv * before.sip.heading + turn
-        slack = HEADING_TOLERANCE + abs(before.angular) * 0.2
+        if name in (CommandName.TURN_LEFT, CommandName.TURN_RIGHT):
+            assert command.angle is not None
+            degrees = max(1, round(command.angle))
+            turn = math.radians(degrees if name is CommandName.TURN_LEFT else -degrees)
+            target = self.params.angle_conv * before.sip.heading + turn
+            slack = HEADING_TOLERANCE + abs(before.angular) * 0.2
 
-        def heading_set(seen: _Seen) -> bool:
-            control = self.params.angle_conv * seen.sip.control
-            return abs(_angle(control - target)) <= slack
+            def heading_set(seen: _Seen) -> bool:
+                control = self.params.angle_conv * seen.sip.control
+                return abs(_angle(control - target)) <= slack
 
-        return heading_set
-
-    @staticmethod
-    def _speeds_towards(before: _Seen, linear: float, angular: float | None) -> Check:
-        def towards(now: float, then: float, goal: float, tolerance: float) -> bool:
-            if abs(now - goal) <= tolerance:
-                return True
-            return (now - then) * (goal - then) > 0 and abs(now - then) > tolerance / 4
+            return heading_set
+        linear, angular = self._targets(command)
+        old_linear, old_angular = self._setpoint
 
         def check(seen: _Seen) -> bool:
-            stalled = seen.sip.left_stall or seen.sip.right_stall
-            ok = stalled or towards(seen.linear, before.linear, linear, SPEED_TOLERANCE)
+            ok = True
+            if linear is not None:
+                stalled = seen.sip.left_stall or seen.sip.right_stall
+                ok = stalled or _reflects(
+                    seen.linear, before.linear, linear, old_linear, SPEED_TOLERANCE
+                )
             if angular is not None:
-                ok = ok and towards(seen.angular, before.angular, angular, ANGULAR_TOLERANCE)
+                ok = ok and _reflects(
+                    seen.angular, before.angular, angular, old_angular, ANGULAR_TOLERANCE
+                )
             return ok
 
         return check
 
-    async def _command(self, command: Command, packets: list[bytes]) -> None:
+    def _unconfirmed(self, command: Command) -> None:
+        """The robot may or may not have taken ``command``: what it changes is not
+        known any more."""
+        self.stats.unconfirmed += 1
+        linear, angular = self._targets(command)
+        self._setpoint = (
+            self._setpoint[0] if linear is None else None,
+            self._setpoint[1] if angular is None else None,
+        )
+
+    async def _command(self, command: Command, packets: list[bytes], within: float) -> None:
         if self.link is not LinkState.UP or self._seen is None:
             raise RobotError(f"pioneer link {self.link} ({self._why}): {command.name} not sent")
         check = self._check_for(command, self._seen)
@@ -473,27 +510,31 @@ class PioneerRobot:
         self._send(packets)
         self.stats.commands += 1
         try:
-            async with asyncio.timeout(self.confirm_timeout):
+            async with asyncio.timeout(within):
                 await future
         except TimeoutError:
-            self.stats.unconfirmed += 1
+            self._unconfirmed(command)
             raise RobotError(
-                f"{command.name}: no SIP reflected it within {self.confirm_timeout:g} s "
-                "(not sent again)"
+                f"{command.name}: no SIP reflected it within {within:g} s (not sent again)"
             ) from None
         except RobotError:
-            self.stats.unconfirmed += 1
+            self._unconfirmed(command)
             raise
         finally:
             self._checks.remove(entry)
             if command.name is CommandName.RESET:
                 self._resetting = False
         self.stats.confirmed += 1
+        linear, angular = self._targets(command)
+        self._setpoint = (
+            self._setpoint[0] if linear is None else linear,
+            self._setpoint[1] if angular is None else angular,
+        )
 
     async def execute(self, command: Command) -> None:
         if command.is_motion or command.name is CommandName.STOP:
             self._turn = None
-        await self._command(command, self._packets_for(command))
+        await self._command(command, self._packets_for(command), self.confirm_timeout)
         if command.name in (CommandName.TURN_LEFT, CommandName.TURN_RIGHT):
             assert self._seen is not None and command.angle is not None
             sign = 1 if command.name is CommandName.TURN_LEFT else -1
@@ -511,7 +552,7 @@ class PioneerRobot:
             encode_command(Op.RVEL, 0),
         ]
         try:
-            await self._command(Command.stop(), packets)
+            await self._command(Command.stop(), packets, self.stop_confirm_timeout)
         except RobotError:
             if self.link is LinkState.UP:
                 raise
@@ -577,10 +618,8 @@ class PioneerRobot:
         seen = self._seen
         if self.link is not LinkState.UP or seen is None:
             raise RobotError(f"pioneer link {self.link} ({self._why}): no bumpers")
-        front, rear = seen.sip.front_bumpers, seen.sip.rear_bumpers
-        pressed = tuple(bool(front >> i & 1) for i in range(self.params.front_bumpers)) + tuple(
-            bool(rear >> i & 1) for i in range(self.params.rear_bumpers)
-        )
+        bars = {True: seen.sip.front_bumpers, False: seen.sip.rear_bumpers}
+        pressed = tuple(bool(bars[front] >> bit & 1) for front, bit in self._bumpers)
         return BumperState(time=seen.time, pressed=pressed)
 
     # ---- lifetime -----------------------------------------------------------------
@@ -625,6 +664,26 @@ class PioneerRobot:
             await asyncio.sleep(0.05)  # let STOP and CLOSE leave
             transport.close()
         self._set_link(LinkState.CLOSED, "closed")
+
+
+def _reflects(now: float, then: float, goal: float, old: float | None, tolerance: float) -> bool:
+    """Whether a speed ``now`` (``then`` before the command) shows the robot set to
+    ``goal`` rather than still to ``old`` (``None``: not known): there, or on its
+    way there in a way the old set point does not explain."""
+    if abs(now - goal) <= tolerance:
+        return True
+    if old is None:
+        return (now - then) * (goal - then) > 0 and abs(now - then) > tolerance / 4
+    if abs(goal - old) <= tolerance:
+        return True  # nothing new to see: the same set point
+    to_goal, to_old = goal - then, old - then
+    if abs(to_old) <= tolerance or to_goal * to_old < 0:
+        # The old set point held the speed, or pulled it the other way.
+        return (now - then) * to_goal > 0 and abs(now - then) > tolerance / 4
+    if abs(to_goal) > abs(to_old):
+        # Both ahead, the goal farther: only passing the old set point shows it.
+        return (now - old) * to_goal > 0 and abs(now - old) > tolerance
+    return False  # the goal short of the old set point: only arriving shows it
 
 
 def _angle(a: float) -> float:

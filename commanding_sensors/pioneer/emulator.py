@@ -32,10 +32,11 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from ..commands import Command
+from ..description import RobotDescription
 from ..robot import Motion, Robot, RobotError, RobotState
 from .link import PseudoTerminal, Transport
 from .protocol import Op, Packet, PacketDecoder, decode_command, encode_packet
-from .sip import HEADING_MODULO, P3DX, ArcosParams
+from .sip import HEADING_MODULO, P3DX, ArcosParams, bumper_bits
 
 __all__ = ["DEFAULT_PORT", "ArcosEmulator", "EmulatorStats", "Served", "serve"]
 
@@ -47,6 +48,8 @@ BATTERY_DECIVOLTS = 130
 SESSION_END = 0x100
 """Not a command: the job that stops the robot when a session ends."""
 MAX_READINGS = 32
+TURN_STALL = 1.0
+"""Seconds a turn may make no headway before the emulator gives it up."""
 """Sonar readings in one SIP at most (the packet's 200 bytes hold more)."""
 
 
@@ -104,9 +107,17 @@ class ArcosEmulator:
         self._rvel = 0.0
         self._control: float | None = None
         """The heading set point (rad, odometry frame) while a DHEAD/HEAD is on."""
+        self._turn_progress = (0.0, 0.0)
+        """The heading a turn last made headway at, and when."""
         self._readings: dict[int, float] = {}
         self._state: RobotState | None = None
         self._opened = asyncio.Event()
+        description = getattr(robot, "description", None)
+        self._bumpers = (
+            bumper_bits(description) if isinstance(description, RobotDescription) else None
+        )
+        """Where each of the robot's bumpers goes in a SIP (its description's names);
+        ``None``: the first half on the front bar, the rest on the rear."""
 
     # ---- receiving ------------------------------------------------------------------
 
@@ -267,6 +278,7 @@ class ArcosEmulator:
     async def _turn(self, state: RobotState, degrees: int) -> None:
         self._rvel = 0.0
         self._control = state.pose.heading + math.radians(degrees)
+        self._turn_progress = (state.pose.heading, state.time)
         if not self.motors or degrees == 0:
             return
         turn = Command.turn_left if degrees > 0 else Command.turn_right
@@ -287,9 +299,9 @@ class ArcosEmulator:
         state = await self.robot.read_state()
         bumpers = await self.robot.read_bumpers()
         self._state = state
-        if self._control is not None and state.motion is not Motion.ROTATING:
-            self._control = None  # the turn is done: on at the VEL set point
-            if self._vel:
+        if self._control is not None:
+            if state.motion is not Motion.ROTATING or self._turn_stalled(state):
+                self._control = None  # the turn is done (or blocked): on at the VEL set point
                 await self._drive()
         if self.phase is not Phase.OPEN:
             return
@@ -309,9 +321,7 @@ class ArcosEmulator:
         half = state.angular / p.diff_conv  # mm/s: half the wheels' difference
         left = _i16(state.linear * 1000 / p.vel_conv - half)
         right = _i16(state.linear * 1000 / p.vel_conv + half)
-        half_bumpers = (len(pressed) + 1) // 2
-        front = _bits(pressed[:half_bumpers])
-        rear = _bits(pressed[half_bumpers:])
+        front, rear = self._bars(pressed)
         stalled = bool(any(pressed) and abs(self._vel) > 0 and abs(state.linear) < 0.005)
         stall_bumpers = int(stalled) | rear << 1 | int(stalled) << 8 | front << 9
         flags = int(self.motors) | (0b0110 if self.sonar else 0)
@@ -340,6 +350,27 @@ class ArcosEmulator:
         body += bytes(5)  # grip state, analog port, analog, digital in, digital out
         body += struct.pack("<HBh", BATTERY_DECIVOLTS, 0, _i16(math.degrees(state.angular) * 10))
         return body
+
+    def _turn_stalled(self, state: RobotState) -> bool:
+        """Whether a turn has made no headway for :data:`TURN_STALL` seconds (the
+        body against a wall): the heading servo gives up."""
+        heading, since = self._turn_progress
+        if abs(_angle(state.pose.heading - heading)) > math.radians(0.5):
+            self._turn_progress = (state.pose.heading, state.time)
+            return False
+        return state.time - since > TURN_STALL
+
+    def _bars(self, pressed: tuple[bool, ...]) -> tuple[int, int]:
+        """The front and rear bumper bars' bits."""
+        where = self._bumpers
+        if where is None or len(where) != len(pressed):
+            half = (len(pressed) + 1) // 2
+            return _bits(pressed[:half]), _bits(pressed[half:])
+        bars = {True: 0, False: 0}
+        for (front, bit), on in zip(where, pressed, strict=True):
+            if on:
+                bars[front] |= 1 << bit
+        return bars[True], bars[False]
 
     async def _fire_sonars(self) -> None:
         while True:

@@ -20,9 +20,18 @@ from dataclasses import dataclass
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from ..description import ArcBumper, RobotDescription, SegmentBumper
 from ..robot import Pose
 
-__all__ = ["P3DX", "ArcosParams", "Odometry", "Sip", "decode_sip", "velocities"]
+__all__ = [
+    "P3DX",
+    "ArcosParams",
+    "Odometry",
+    "Sip",
+    "bumper_bits",
+    "decode_sip",
+    "velocities",
+]
 
 SIP_STOPPED = 0x32
 SIP_MOVING = 0x33
@@ -48,8 +57,11 @@ class ArcosParams(BaseModel):
     Conversion factors as ARIA names them: ``angle_conv`` rad per heading unit,
     ``dist_conv`` mm per position unit, ``vel_conv`` mm/s per velocity unit,
     ``range_conv`` mm per sonar unit, ``diff_conv`` (rad/s) per (mm/s) of half the
-    wheels' difference.  ``no_echo_mm``: a sonar range at or beyond this is *no
-    echo* (``inf``), this library's convention for the emulator's ranges.
+    wheels' difference; ``max_speed_mm`` and ``max_rotation_deg`` the firmware's
+    absolute maxima.  The robot's geometry and operating limits are its
+    :class:`~commanding_sensors.description.RobotDescription`'s.  ``no_echo_mm``:
+    a sonar range at or beyond this is *no echo* (``inf``), this library's
+    convention for the emulator's ranges.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
@@ -63,9 +75,6 @@ class ArcosParams(BaseModel):
     vel2_divisor: float = Field(20.0, gt=0)
     max_speed_mm: int = Field(2200, gt=0)
     max_rotation_deg: int = Field(500, gt=0)
-    sonars: int = Field(16, ge=0, le=255)
-    front_bumpers: int = Field(5, ge=0, le=7)
-    rear_bumpers: int = Field(5, ge=0, le=7)
     no_echo_mm: int = Field(5000, gt=0, le=0xFFFF)
 
 
@@ -216,3 +225,28 @@ def velocities(sip: Sip, params: ArcosParams = P3DX) -> tuple[float, float]:
     if sip.rotation is not None:
         return linear, math.radians(sip.rotation / 10)
     return linear, (right - left) / 2 * params.diff_conv
+
+
+def bumper_bits(description: RobotDescription) -> tuple[tuple[bool, int], ...]:
+    """Where each of ``description``'s bumpers is in a SIP: ``(front, bit)``, the
+    bit of the front (``True``) or rear bar.  A bumper named ``front-K`` or
+    ``rear-K`` is bit ``K - 1`` of its bar (K = 1 at the robot's left, as the
+    shipped ``p3dx`` names them); others are numbered in their order, those ahead
+    of the centre on the front bar."""
+    out: list[tuple[bool, int]] = []
+    counts = {True: 0, False: 0}
+    for bumper in description.bumpers:
+        bar, _, number = bumper.name.partition("-")
+        if bar in ("front", "rear") and number.isdigit() and 1 <= int(number) <= 7:
+            out.append((bar == "front", int(number) - 1))
+            continue
+        front = _ahead(bumper)
+        out.append((front, counts[front]))
+        counts[front] += 1
+    return tuple(out)
+
+
+def _ahead(bumper: SegmentBumper | ArcBumper) -> bool:
+    if isinstance(bumper, SegmentBumper):
+        return bumper.a[0] + bumper.b[0] > 0
+    return math.cos(math.radians((bumper.from_deg + bumper.to_deg) / 2)) > 0
