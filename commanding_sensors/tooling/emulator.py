@@ -16,6 +16,13 @@ it is.  See ``docs/protocol.md``, "Running an experiment over the emulator"::
 
     python -m commanding_sensors.emulator --experiment experiment2   # prints PORT
     python -m examples.experiment2 --robot serial:PORT               # real time
+
+``--model p3dx`` simulates a Pioneer 3-DX and serves it over ARCOS, its firmware's
+protocol (:mod:`commanding_sensors.pioneer.emulator`), on a new pty or, with
+``--tcp HOST:PORT``, on TCP as MobileSim does (``docs/pioneer.md``)::
+
+    python -m commanding_sensors.emulator --model p3dx --tcp 127.0.0.1:8101
+    python -m examples.experiment1 --model p3dx --robot pioneer:tcp://127.0.0.1:8101
 """
 
 from __future__ import annotations
@@ -30,6 +37,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..description import DescriptionError, RobotDescription, load_description
+from ..pioneer.emulator import DEFAULT_PORT
+from ..pioneer.emulator import serve as serve_arcos
 from ..robot import Robot
 from ..serial.emulator import OnSession, back_to_start, serve
 from ..sim import SimulatedRobot, Telemetry, World
@@ -77,8 +87,16 @@ def _simulator(args: argparse.Namespace) -> Serving:
     path = Path(args.world) if args.world else experiment_world(args.experiment)
     world = World.from_toml(path)
     # A long-lived robot: keep only the newest records (bounded memory).
-    robot = SimulatedRobot(world, seed=args.seed, realtime=True, telemetry=Telemetry(limit=1000))
-    on_session = None if args.keep_pose else back_to_start(robot)
+    robot = SimulatedRobot(
+        world,
+        seed=args.seed,
+        realtime=True,
+        telemetry=Telemetry(limit=1000),
+        description=_description(args),
+    )
+    # ARCOS has no session ids to tell a host coming back from a new one: there the
+    # robot always stays where the last session left it, as a real one does.
+    on_session = None if args.keep_pose or _arcos(args) else back_to_start(robot)
     x, y, heading = world.start
     sessions = (
         "each session goes on where the last one left the robot"
@@ -90,6 +108,13 @@ def _simulator(args: argparse.Namespace) -> Serving:
         f"{math.degrees(heading):g}°; seed {args.seed}; {sessions})"
     )
     return Serving(robot, on_session, about)
+
+
+def _description(args: argparse.Namespace) -> RobotDescription:
+    try:
+        return load_description(args.model)
+    except DescriptionError as error:
+        raise ValueError(str(error)) from None
 
 
 def _recording(args: argparse.Namespace) -> Serving:
@@ -120,6 +145,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--port", help="serve on this pyserial URL (default: a new pty)")
+    parser.add_argument(
+        "--model",
+        default="labmate",
+        help="the simulated robot: labmate (default), p3dx or a description FILE.toml",
+    )
+    parser.add_argument(
+        "--protocol",
+        choices=("labmate", "arcos"),
+        default=None,
+        help="the wire protocol (default: arcos for --model p3dx, else labmate)",
+    )
+    parser.add_argument(
+        "--tcp",
+        metavar="HOST:PORT",
+        help=f"ARCOS only: serve on TCP (port {DEFAULT_PORT} if left out) instead of a new pty",
+    )
     parser.add_argument("--baudrate", type=int, default=9600)
     parser.add_argument("--robot", choices=sorted(ROBOTS), default="sim")
     where = parser.add_mutually_exclusive_group()
@@ -164,7 +205,40 @@ def _one_line(error: BaseException) -> str:
     return "; ".join(line.strip() for line in str(error).splitlines() if line.strip())
 
 
+def _arcos(args: argparse.Namespace) -> bool:
+    protocol = args.protocol or ("arcos" if args.model == "p3dx" else "labmate")
+    return bool(protocol == "arcos")
+
+
+def _tcp(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":") if ":" in text else (text, "", "")
+    if port and not port.isdigit():
+        raise ValueError(f"--tcp {text!r}: the port is not a number")
+    return host or "127.0.0.1", int(port) if port else DEFAULT_PORT
+
+
+async def _main_arcos(args: argparse.Namespace, serving: Serving) -> int:
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        tcp = _tcp(args.tcp) if args.tcp else None
+        server = serve_arcos(serving.robot, tcp, watchdog=args.watchdog or None)
+        async with server as served:
+            print(f"emulator: serving {serving.about} over ARCOS", file=sys.stderr, flush=True)
+            print(served.path, flush=True)
+            await stop.wait()
+            log.info("emulator: %s", served.emulator.stats)
+    except (OSError, ValueError) as error:
+        print(f"error: {args.tcp or 'a new pty'}: {_one_line(error)}", file=sys.stderr)
+        return 2
+    return 0
+
+
 async def _main(args: argparse.Namespace, serving: Serving) -> int:
+    if _arcos(args):
+        return await _main_arcos(args, serving)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
