@@ -91,6 +91,15 @@ async def wait_until_not_rotating(robot: PioneerRobot) -> RobotState:
             await asyncio.sleep(0.05)
 
 
+async def test_a_faster_baud_rate_is_asked_for_with_hostbaud() -> None:
+    sim = simulator()
+    async with sim, serve(sim) as served:
+        async with PioneerRobot(served.path, switch_baud=115200, connect_timeout=WAIT) as robot:
+            await robot.execute(Command.go_forward(0.2))
+            assert robot.stats.sent.get("HOSTBAUD") == 1
+    assert served.emulator.stats.commands.get("HOSTBAUD") == 1
+
+
 async def test_a_robot_left_open_is_closed_and_synced_again() -> None:
     sim = simulator()
     async with sim, serve(sim) as served:

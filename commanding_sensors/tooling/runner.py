@@ -222,7 +222,8 @@ async def run(
         from ..pioneer import PioneerRobot
 
         assert port is not None
-        low_level = PioneerRobot(port, baud)
+        # Every Pioneer starts at 9600 baud; @BAUD asks it for another (HOSTBAUD).
+        low_level = PioneerRobot(port, 9600, switch_baud=None if baud == 9600 else baud)
     else:
         from ..serial import SerialRobot
 
