@@ -534,11 +534,11 @@ class PioneerRobot:
     async def execute(self, command: Command) -> None:
         if command.is_motion or command.name is CommandName.STOP:
             self._turn = None
+        start = self._seen.pose.heading if self._seen is not None else 0.0
         await self._command(command, self._packets_for(command), self.confirm_timeout)
         if command.name in (CommandName.TURN_LEFT, CommandName.TURN_RIGHT):
-            assert self._seen is not None and command.angle is not None
+            assert command.angle is not None
             sign = 1 if command.name is CommandName.TURN_LEFT else -1
-            start = self._seen.pose.heading
             self._turn = (start + sign * math.radians(max(1, round(command.angle))), False)
 
     async def stop(self) -> None:
