@@ -134,7 +134,7 @@ async def memory(rounds: int = MEMORY_ROUNDS) -> dict[str, Any]:
     }
 
 
-ARCOS_ROUNDS = 60
+ARCOS_ROUNDS = 100
 SIP_PERIOD = 0.1
 
 
@@ -191,13 +191,17 @@ async def arcos(rounds: int = ARCOS_ROUNDS) -> dict[str, Any]:
         sip_bytes = driver.stats.bytes_received / max(1, driver.stats.sips)
         assert driver.stats.unconfirmed == 0
     command_bytes = len(encode_command(Op.VEL, 0)) + len(encode_command(Op.RVEL, -17))
-    p50, p99 = statistics.median(software), statistics.quantiles(software, n=100)[98]
+    cuts = statistics.quantiles(software, n=100)
+    p50, p90, p99 = statistics.median(software), cuts[89], cuts[98]
     out: dict[str, Any] = {
+        "rounds": rounds,
         "round_trip_p50_ms": round(statistics.median(trips) * 1e3, 2),
         "round_trip_p99_ms": round(statistics.quantiles(trips, n=100)[98] * 1e3, 2),
         "software_p50_ms": round(p50 * 1e3, 3),
+        "software_p90_ms": round(p90 * 1e3, 3),
         "software_p99_ms": round(p99 * 1e3, 3),
         "sip_period_ms": SIP_PERIOD * 1e3,
+        "software_share_of_sip_period_p50": round(p50 / SIP_PERIOD, 4),
         "software_share_of_sip_period_p99": round(p99 / SIP_PERIOD, 4),
         "command_bytes": command_bytes,
         "sip_bytes_mean": round(sip_bytes, 1),
@@ -205,6 +209,7 @@ async def arcos(rounds: int = ARCOS_ROUNDS) -> dict[str, Any]:
     for baud in BAUDS:
         wire = (command_bytes + sip_bytes) * BITS_PER_BYTE / baud
         out[f"wire_ms_{baud}"] = round(wire * 1e3, 2)
+        out[f"software_share_of_wire_p50_{baud}"] = round(p50 / wire, 4)
         out[f"software_share_of_wire_p99_{baud}"] = round(p99 / wire, 4)
     return out
 
