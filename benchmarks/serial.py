@@ -34,6 +34,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import json
+import random
 import resource
 import statistics
 import time
@@ -134,7 +135,7 @@ async def memory(rounds: int = MEMORY_ROUNDS) -> dict[str, Any]:
     }
 
 
-ARCOS_ROUNDS = 100
+ARCOS_ROUNDS = 80
 SIP_PERIOD = 0.1
 
 
@@ -176,9 +177,11 @@ async def arcos(rounds: int = ARCOS_ROUNDS) -> dict[str, Any]:
     timed = Timed(sim)
     loop = asyncio.get_running_loop()
     trips, software = [], []
+    phases = random.Random(1)
     async with sim, serve_arcos(timed) as served, PioneerRobot(served.path) as driver:
         for i in range(rounds):
-            command = Command.velocity(0.0, 0.3 if i % 2 else -0.3)  # in place
+            goal = 0.3 if i % 2 else -0.3
+            command = Command.velocity(0.0, goal)  # turning in place, each way in turn
             before = len(timed.executed)
             start = loop.time()
             await driver.execute(command)
@@ -187,7 +190,13 @@ async def arcos(rounds: int = ARCOS_ROUNDS) -> dict[str, Any]:
             sip_start = max(t for t in timed.sip_started if t <= confirmed)
             trips.append(confirmed - start)
             software.append((executed - start) + (confirmed - sip_start))
-            await asyncio.sleep(0.05)
+            # The next command from a steady speed, at a random moment of the SIP
+            # period (a reversal half-way would take a second SIP to show).
+            for _ in range(20):
+                if abs((await driver.read_state()).angular - goal) <= 0.02:
+                    break
+                await asyncio.sleep(SIP_PERIOD / 2)
+            await asyncio.sleep(phases.uniform(0.0, SIP_PERIOD))
         sip_bytes = driver.stats.bytes_received / max(1, driver.stats.sips)
         assert driver.stats.unconfirmed == 0
     command_bytes = len(encode_command(Op.VEL, 0)) + len(encode_command(Op.RVEL, -17))
