@@ -108,7 +108,8 @@ class Connection:
         """What the SYNC2 echo says the robot is."""
         self.config_packet: Packet | None = None
         self.delivered: Packet | None = None
-        self.transitions = 0
+        self.recoveries = 0
+        """Times a SIP during the sync showed a robot left open (closed, synced again)."""
 
     def start(self) -> list[bytes]:
         return self._handle(Event.START)
@@ -138,8 +139,9 @@ class Connection:
         rule = TABLE.get((self.state, event))
         if rule is None:
             return []
+        if event is Event.SIP and self.state in _SYNCING:
+            self.recoveries += 1
         self.state, steps = rule
-        self.transitions += 1
         out: list[bytes] = []
         for step in steps:
             match step:

@@ -47,7 +47,7 @@ from ..robot import (
     RobotState,
     SonarScan,
 )
-from .connection import Connection, State
+from .connection import Connection
 from .link import Transport, open_transport, split_tcp
 from .protocol import Op, PacketDecoder, encode_command
 from .sip import P3DX, ArcosParams, Odometry, Sip, bumper_bits, decode_sip, velocities
@@ -251,12 +251,9 @@ class PioneerRobot:
         now = asyncio.get_running_loop().time()
         self.stats.bytes_received += len(data)
         for packet in self.decoder.feed(data, now):
-            before = self.connection.state
-            out = self.connection.receive(packet)
-            if before is not State.OPEN and self.connection.state is State.SYNC0 and out:
-                if len(out) > 1:
-                    self.stats.recoveries += 1
-            self._send(out)
+            recoveries = self.connection.recoveries
+            self._send(self.connection.receive(packet))
+            self.stats.recoveries += self.connection.recoveries - recoveries
             if self.connection.delivered is not None:
                 sip = decode_sip(packet.type, packet.data)
                 if sip is not None:

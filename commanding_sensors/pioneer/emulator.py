@@ -215,7 +215,10 @@ class ArcosEmulator:
                 log.warning("emulator: command %d failed: %s", op, exc)
 
     def _count(self, op: int) -> None:
-        name = Op(op).name if op in Op._value2member_map_ else str(op)
+        try:
+            name = Op(op).name
+        except ValueError:
+            name = str(op)
         self.stats.commands[name] = self.stats.commands.get(name, 0) + 1
 
     async def _carry_out(self, op: int, arg: int | bytes | None) -> None:
@@ -446,6 +449,7 @@ async def serve(
     pty: PseudoTerminal | None = None
     server: asyncio.Server | None = None
     transport: Transport | None = None
+    hosts: set[_Host] = set()
     try:
         if tcp is None:
             pty = PseudoTerminal()
@@ -454,7 +458,7 @@ async def serve(
             where = pty.path
         else:
             server = await asyncio.get_running_loop().create_server(
-                lambda: _Host(emulator), tcp[0], tcp[1]
+                lambda: _Host(emulator, hosts), tcp[0], tcp[1]
             )
             host, port = server.sockets[0].getsockname()[:2]
             where = f"tcp://{host}:{port}"
@@ -463,9 +467,8 @@ async def serve(
         emulator.attach(None)
         if server is not None:
             server.close()
-            for host in list(_Host.live):
-                if host.emulator is emulator:
-                    host.close()
+            for host in list(hosts):
+                host.close()
         runner.cancel()
         for outcome in await asyncio.gather(runner, return_exceptions=True):
             if isinstance(outcome, Exception):
@@ -482,33 +485,32 @@ async def serve(
 
 
 class _Host(asyncio.Protocol):
-    """One TCP host: the newest connection is the one the emulator serves."""
+    """One TCP host: the newest connection (of ``live``, the server's) is the one
+    the emulator serves."""
 
-    live: set[_Host] = set()  # noqa: RUF012 (the open connections, all servers)
-
-    def __init__(self, emulator: ArcosEmulator) -> None:
+    def __init__(self, emulator: ArcosEmulator, live: set[_Host]) -> None:
         self.emulator = emulator
+        self.live = live
         self.transport: asyncio.Transport | None = None
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         assert isinstance(transport, asyncio.Transport)
-        for other in list(_Host.live):
-            if other.emulator is self.emulator:
-                other.close()
+        for other in list(self.live):
+            other.close()
         self.transport = transport
-        _Host.live.add(self)
+        self.live.add(self)
         self.emulator.attach(transport.write)
 
     def data_received(self, data: bytes) -> None:
-        if self in _Host.live:
+        if self in self.live:
             self.emulator.feed(data)
 
     def connection_lost(self, exc: Exception | None) -> None:
-        if self in _Host.live:
-            _Host.live.discard(self)
+        if self in self.live:
+            self.live.discard(self)
             self.emulator.attach(None)
 
     def close(self) -> None:
-        _Host.live.discard(self)
+        self.live.discard(self)
         if self.transport is not None:
             self.transport.close()
