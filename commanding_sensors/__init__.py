@@ -19,7 +19,8 @@ the tooling nor matplotlib.  In the paper's words:
   :class:`DecisionTable`), :class:`Navigator`, :class:`GoalSeeker`,
   :class:`DoorFinder`, and a :class:`Supervisor` that switches them;
 - :class:`Robot`: the low-level controller's interface, implemented by
-  :class:`SimulatedRobot` (in-process) and :class:`SerialRobot` (RS-232);
+  :class:`SimulatedRobot` (in-process), :class:`SerialRobot` (RS-232) and
+  :class:`PioneerRobot` (a Pioneer 3-DX over ARCOS, serial or TCP);
 - :class:`CommandingSensorsError`: the base of every exception the library raises;
 - :mod:`commanding_sensors.clock`: real time or fast virtual time.
 """
@@ -38,6 +39,7 @@ from .clients import (
 from .commands import Command, CommandName, Outcome, Priority, Submission, Verdict
 from .errors import CommandingSensorsError
 from .frames import Behaviour, Frame, Reactor, Status, status_of
+from .pioneer import PioneerRobot
 from .robot import (
     BumperState,
     CommandOutOfLimits,
@@ -111,6 +113,7 @@ __all__ = [
     "Notice",
     "Outcome",
     "Phase",
+    "PioneerRobot",
     "Pose",
     "Priority",
     "ReactionConfig",
