@@ -3,6 +3,7 @@ decoding with the odometry's wrap-around, the connection table, and fuzzing."""
 
 from __future__ import annotations
 
+import asyncio
 import math
 import struct
 
@@ -267,3 +268,25 @@ def test_packets_survive_garbage_and_a_corrupted_one_is_dropped(
     assert all(any(g == w for g in it) for w in others)
     assert bytes(corrupted) not in got
     assert decoder.stats.checksum_errors >= 1
+
+
+@given(st.lists(st.one_of(st.binary(max_size=80), packets), max_size=12))
+@FUZZ
+def test_no_byte_string_makes_the_emulator_raise(chunks: list[bytes]) -> None:
+    """The emulator's side reads whatever comes (garbage, commands in any phase)
+    without raising, answers only whole packets, and keeps its queue bounded."""
+    from commanding_sensors.pioneer.emulator import ArcosEmulator
+    from commanding_sensors.testing import RecordingRobot
+
+    async def feed() -> list[bytes]:
+        sent: list[bytes] = []
+        emulator = ArcosEmulator(RecordingRobot(keep=False))
+        emulator.attach(sent.append)
+        for chunk in chunks:
+            emulator.feed(chunk)
+        assert emulator._jobs.qsize() <= emulator._jobs.maxsize
+        return sent
+
+    for reply in asyncio.run(feed()):
+        (packet,) = PacketDecoder().feed(reply)
+        assert packet.type in (0, 1, 2)  # only SYNC echoes before OPEN's SIPs

@@ -217,6 +217,9 @@ async def _main_arcos(args: argparse.Namespace, serving: Serving) -> int:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    if args.port:
+        print("error: --port: ARCOS is served on a new pty or on --tcp", file=sys.stderr)
+        return 2
     try:
         tcp = _tcp(args.tcp) if args.tcp else None
         server = serve_arcos(serving.robot, tcp, watchdog=args.watchdog or None)
