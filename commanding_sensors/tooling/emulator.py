@@ -237,6 +237,9 @@ async def _main_arcos(args: argparse.Namespace, serving: Serving) -> int:
 async def _main(args: argparse.Namespace, serving: Serving) -> int:
     if _arcos(args):
         return await _main_arcos(args, serving)
+    if args.tcp:
+        print("error: --tcp: for ARCOS only (--model p3dx or --protocol arcos)", file=sys.stderr)
+        return 2
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
