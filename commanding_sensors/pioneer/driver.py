@@ -192,6 +192,7 @@ class PioneerRobot:
         self._changed = asyncio.Event()
         """Set (and replaced) at every SIP and every change of the link."""
         self._why = "not opened yet"
+        self._outage = False
         self._seen: _Seen | None = None
         self._last_sent = 0.0
         sonars = len(self.description.sonars)
@@ -220,7 +221,14 @@ class PioneerRobot:
             return
         if state is LinkState.DOWN and self.link is LinkState.UP:
             self.stats.link_losses += 1
-        level = logging.WARNING if state is LinkState.DOWN else logging.INFO
+        if state is LinkState.DOWN:
+            # Once per outage; each further failed attempt at debug level.
+            level = logging.DEBUG if self._outage else logging.WARNING
+            self._outage = True
+        else:
+            quiet = self._outage and state is LinkState.CONNECTING
+            level = logging.DEBUG if quiet else logging.INFO
+            self._outage = self._outage and state is not LinkState.UP
         log.log(level, "pioneer %s: link %s%s", self.port, state, f" ({why})" if why else "")
         self.link = state
         self._why = why
