@@ -21,6 +21,8 @@ the tooling nor matplotlib.  In the paper's words:
 - :class:`Robot`: the low-level controller's interface, implemented by
   :class:`SimulatedRobot` (in-process), :class:`SerialRobot` (RS-232) and
   :class:`PioneerRobot` (a Pioneer 3-DX over ARCOS, serial or TCP);
+  :class:`RobotDescription` (:func:`load_description`): what a robot's body,
+  drive and sensors are;
 - :class:`CommandingSensorsError`: the base of every exception the library raises;
 - :mod:`commanding_sensors.clock`: real time or fast virtual time.
 """
@@ -37,6 +39,7 @@ from .clients import (
     goal_in_odometry,
 )
 from .commands import Command, CommandName, Outcome, Priority, Submission, Verdict
+from .description import DescriptionError, RobotDescription, load_description
 from .errors import CommandingSensorsError
 from .frames import Behaviour, Frame, Reactor, Status, status_of
 from .pioneer import PioneerRobot
@@ -96,6 +99,7 @@ __all__ = [
     "Control",
     "Decision",
     "DecisionTable",
+    "DescriptionError",
     "DoorFinder",
     "DumbSensor",
     "EmergencyExit",
@@ -119,6 +123,7 @@ __all__ = [
     "ReactionConfig",
     "Reactor",
     "Robot",
+    "RobotDescription",
     "RobotError",
     "RobotLimits",
     "RobotState",
@@ -142,6 +147,7 @@ __all__ = [
     "WorldError",
     "clock",
     "goal_in_odometry",
+    "load_description",
     "sonar_angles",
     "status_of",
 ]
