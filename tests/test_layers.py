@@ -23,27 +23,32 @@ SENSORS = {"sensors"}
 CLIENTS = {"clients"}
 SIM = {"sim"}
 SERIAL = {"serial"}
+PIONEER = {"pioneer"}
 # The experiment tooling, the top layer: its subpackage and the command-line entry points.
 TOOLING = {"tooling", "__main__", "emulator", "testing"}
 
-ABOVE_MODELS = CORE | SERVER | SENSING | REMOTE | SENSORS | CLIENTS | SIM | SERIAL | TOOLING
+CONTROLLERS = SIM | SERIAL | PIONEER
+ABOVE_MODELS = CORE | SERVER | SENSING | REMOTE | SENSORS | CLIENTS | CONTROLLERS | TOOLING
 
 FORBIDDEN: dict[str, set[str]] = {
     # the models know nothing but each other
     **{m: ABOVE_MODELS for m in MODELS},
     # the arbitration core and the handles: models only
-    **{m: SERVER | SENSING | REMOTE | SENSORS | CLIENTS | SIM | SERIAL | TOOLING for m in CORE},
-    "server": SENSING | REMOTE | SENSORS | CLIENTS | SIM | SERIAL | TOOLING,
-    "sensing": REMOTE | SENSORS | CLIENTS | SIM | SERIAL | TOOLING,
+    **{m: SERVER | SENSING | REMOTE | SENSORS | CLIENTS | CONTROLLERS | TOOLING for m in CORE},
+    "server": SENSING | REMOTE | SENSORS | CLIENTS | CONTROLLERS | TOOLING,
+    "sensing": REMOTE | SENSORS | CLIENTS | CONTROLLERS | TOOLING,
     # the server on Zenoh: above the server and the sensing task, below the tooling;
     # the paper's clients run on it unchanged, so it needs none of them
-    "remote": SENSORS | CLIENTS | SIM | SERIAL | TOOLING,
+    "remote": SENSORS | CLIENTS | CONTROLLERS | TOOLING,
     # sensor models and the paper's clients read frames; they do not need the server
-    "sensors": CORE | SERVER | SENSING | REMOTE | CLIENTS | SIM | SERIAL | TOOLING,
-    "clients": CORE | SERVER | SENSING | REMOTE | SIM | SERIAL | TOOLING,
+    "sensors": CORE | SERVER | SENSING | REMOTE | CLIENTS | CONTROLLERS | TOOLING,
+    "clients": CORE | SERVER | SENSING | REMOTE | CONTROLLERS | TOOLING,
     # the low-level controllers implement the robot interface and nothing above it
-    "sim": CORE | SERVER | SENSING | REMOTE | SENSORS | CLIENTS | SERIAL | TOOLING,
-    "serial": CORE | SERVER | SENSING | REMOTE | SENSORS | CLIENTS | TOOLING,
+    "sim": ABOVE_MODELS - SIM,
+    # (the LABMATE's serial emulator serves the simulator)
+    "serial": ABOVE_MODELS - SERIAL - SIM,
+    # the Pioneer (ARCOS) controller: models only, beside the simulator and the serial link
+    "pioneer": ABOVE_MODELS - PIONEER,
 }
 
 # Known exceptions, each with its reason; the list only shrinks.

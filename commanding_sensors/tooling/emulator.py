@@ -17,6 +17,13 @@ it is.  See ``docs/protocol.md``, "Running an experiment over the emulator"::
 
     python -m commanding_sensors.emulator --experiment experiment2   # prints PORT
     python -m examples.experiment2 --robot serial:PORT               # real time
+
+``--model p3dx`` simulates a Pioneer 3-DX and serves it over ARCOS, its firmware's
+protocol (:mod:`commanding_sensors.pioneer.emulator`), on a new pty or, with
+``--tcp HOST:PORT``, on TCP as MobileSim does (``docs/pioneer.md``)::
+
+    python -m commanding_sensors.emulator --model p3dx --tcp 127.0.0.1:8101
+    python -m examples.experiment1 --model p3dx --robot pioneer:tcp://127.0.0.1:8101
 """
 
 from __future__ import annotations
@@ -32,6 +39,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..description import load_description
+from ..pioneer.emulator import DEFAULT_PORT
+from ..pioneer.emulator import serve as serve_arcos
 from ..robot import Robot
 from ..serial.emulator import OnSession, back_to_start, serve
 from ..sim import SimulatedRobot, Telemetry, World
@@ -87,7 +96,9 @@ def _simulator(args: argparse.Namespace) -> Serving:
         telemetry=Telemetry(limit=1000),
         description=description,
     )
-    on_session = None if args.keep_pose else back_to_start(robot)
+    # ARCOS has no session ids to tell a host coming back from a new one: there the
+    # robot always stays where the last session left it, as a real one does.
+    on_session = None if args.keep_pose or _arcos(args) else back_to_start(robot)
     x, y, heading = world.start
     sessions = (
         "each session goes on where the last one left the robot"
@@ -129,6 +140,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--port", help="serve on this pyserial URL (default: a new pty)")
+    parser.add_argument(
+        "--protocol",
+        choices=("labmate", "arcos"),
+        default=None,
+        help="the wire protocol (default: arcos for --model p3dx, else labmate)",
+    )
+    parser.add_argument(
+        "--tcp",
+        metavar="HOST:PORT",
+        help=f"ARCOS only: serve on TCP (port {DEFAULT_PORT} if left out) instead of a new pty",
+    )
     parser.add_argument("--baudrate", type=int, default=9600)
     parser.add_argument("--robot", choices=sorted(ROBOTS), default="sim")
     parser.add_argument(
@@ -178,7 +200,46 @@ def _one_line(error: BaseException) -> str:
     return "; ".join(line.strip() for line in str(error).splitlines() if line.strip())
 
 
+def _arcos(args: argparse.Namespace) -> bool:
+    protocol = args.protocol or ("arcos" if args.model == "p3dx" else "labmate")
+    return bool(protocol == "arcos")
+
+
+def _tcp(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":") if ":" in text else (text, "", "")
+    if port and not port.isdigit():
+        raise ValueError(f"--tcp {text!r}: the port is not a number")
+    return host or "127.0.0.1", int(port) if port else DEFAULT_PORT
+
+
+async def _main_arcos(args: argparse.Namespace, serving: Serving) -> int:
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    if args.port:
+        print("error: --port: ARCOS is served on a new pty or on --tcp", file=sys.stderr)
+        return 2
+    try:
+        tcp = _tcp(args.tcp) if args.tcp else None
+        server = serve_arcos(serving.robot, tcp, watchdog=args.watchdog or None)
+        async with server as served:
+            print(f"emulator: serving {serving.about} over ARCOS", file=sys.stderr, flush=True)
+            print(served.path, flush=True)
+            await stop.wait()
+            log.info("emulator: %s", served.emulator.stats)
+    except (OSError, ValueError) as error:
+        print(f"error: {args.tcp or 'a new pty'}: {_one_line(error)}", file=sys.stderr)
+        return 2
+    return 0
+
+
 async def _main(args: argparse.Namespace, serving: Serving) -> int:
+    if _arcos(args):
+        return await _main_arcos(args, serving)
+    if args.tcp:
+        print("error: --tcp: for ARCOS only (--model p3dx or --protocol arcos)", file=sys.stderr)
+        return 2
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
