@@ -1,5 +1,8 @@
 """``python -m commanding_sensors replay TRACE [--plot PATH]``: redraw a run's figure
-from its trace alone, and print what the trace holds.
+from its trace alone, and print what the trace holds; without ``--plot`` the figure
+goes beside the trace as ``STEM.replay.png`` (the run's own figure is left alone).
+``python -m commanding_sensors run RUN.toml [options]``: run what a run file
+declares (:mod:`commanding_sensors.tooling.runfile`).
 
 Exit status: 0, the whole trace was drawn; 1, a partial trace was drawn (a bad line,
 whose error is printed as a warning, and the records before it; or no end record:
@@ -15,10 +18,20 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .tooling.figures import FiguresUnavailable, plot_trace
+from .tooling.runner import OutputError, Parser, figure_path, prepare_output
 from .tooling.trace import TraceError, read_trace
 
 
 def replay(trace_path: Path, plot: Path | None) -> int:
+    try:
+        target = figure_path(plot, f"{trace_path.stem}.replay.png") if plot is not None else None
+        target = target or trace_path.with_name(f"{trace_path.stem}.replay.png")
+        if target.resolve() == trace_path.resolve():
+            raise OutputError(f"figure {target}: the same file as the trace")
+        prepare_output(target, "figure")
+    except OutputError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     status = 0
     try:
         trace = read_trace(trace_path)
@@ -54,7 +67,6 @@ def replay(trace_path: Path, plot: Path | None) -> int:
     print(", ".join(f"{n} {kind}" for kind, n in sorted(kinds.items())) or "no records")
     if trace.end is not None:
         print(f"ended at {trace.end.time:.1f} s: {trace.end.reason}")
-    target = plot or trace_path.with_suffix(".png")
     try:
         print(f"figure: {plot_trace(trace, target)}")
     except (FiguresUnavailable, ValueError) as error:  # no matplotlib; no world
@@ -64,12 +76,21 @@ def replay(trace_path: Path, plot: Path | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m commanding_sensors")
-    commands = parser.add_subparsers(dest="command", required=True)
+    parser = Parser(prog="python -m commanding_sensors")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     rp = commands.add_parser("replay", help="redraw the figure of a trace")
     rp.add_argument("trace", type=Path, help="a trace written with --trace (JSON lines)")
-    rp.add_argument("--plot", type=Path, default=None, help="figure path (default: beside it)")
+    rp.add_argument(
+        "--plot", type=Path, default=None, help="figure path (default: beside it, STEM.replay.png)"
+    )
+    commands.add_parser(
+        "run", help="run what a run file (TOML) declares", add_help=False
+    ).add_argument("options", nargs=argparse.REMAINDER)
     args = parser.parse_args(argv)
+    if args.command == "run":
+        from .tooling.runfile import main as run_file
+
+        return run_file(args.options)
     return replay(args.trace, args.plot)
 
 

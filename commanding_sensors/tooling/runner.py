@@ -17,16 +17,20 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import heapq
 import itertools
 import logging
 import math
+import os
+import signal
 import sys
+import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 from pydantic import BaseModel
@@ -34,15 +38,27 @@ from pydantic import BaseModel
 from .. import clock
 from ..body import to_world, to_world_pose
 from ..commands import Outcome, Verdict
+from ..errors import CommandingSensorsError
 from ..frames import Reactor
 from ..robot import Pose, Robot, RobotError
 from ..sensing import SensorHub
 from ..server import Server, ServerRecord, Subscription
-from ..sim import SimConfig, SimulatedRobot, World, WorldError
+from ..sim import SimConfig, SimulatedRobot, Telemetry, World, WorldError
 from ..sim.sensors import SonarConfig
 from .figures import FiguresUnavailable, plot_trace
 from .live import LiveView, open_live_view
-from .trace import AnyRecord, ClientEntry, Trace, TraceEnd, TraceHeader, TracingRobot, write_trace
+from .trace import (
+    TRACE_FORMATS,
+    AnyRecord,
+    ClientEntry,
+    Trace,
+    TraceEnd,
+    TraceError,
+    TraceHeader,
+    TraceWriter,
+    TracingRobot,
+    open_trace,
+)
 
 __all__ = ["Experiment", "RunResult", "main", "run", "run_sync"]
 
@@ -183,6 +199,83 @@ def parse_robot(spec: str) -> tuple[str, str | None, int]:
     raise ValueError(f"--robot: {spec!r} is neither 'sim' nor 'serial:PORT[@BAUD]'")
 
 
+class TraceStream:
+    """A run's records, gathered from their three sources as the run goes: the
+    simulator's truth (``telemetry``: poses, collisions, placements), the readings
+    the clients were given (``tracing``) and the server's records (``records``).
+
+    Each :meth:`tick` takes what the sources hold (so they stay small), holds back
+    the last :data:`HOLDBACK` seconds (a source may still add records a little
+    older than the newest), and writes the rest in time order to ``writer`` and
+    flushes it.  ``kept`` is what the run's in-memory :class:`Trace` holds: every
+    record when ``keep`` is ``None``, else only the kinds in ``keep``.
+    """
+
+    HOLDBACK = 0.5
+    """s of robot time a record waits before it is written"""
+
+    def __init__(
+        self,
+        telemetry: Telemetry | None,
+        tracing: TracingRobot,
+        records: list[ServerRecord],
+        keep: frozenset[str] | None = None,
+    ) -> None:
+        self.telemetry = telemetry
+        self.tracing = tracing
+        self.records = records
+        self.keep = keep
+        self.writer: TraceWriter | None = None
+        self.kept: list[AnyRecord] = []
+        self._pending: list[tuple[float, int, AnyRecord]] = []
+        self._count = itertools.count()  # ties in time keep their order
+
+    def _take(self) -> None:
+        fresh: list[AnyRecord] = []
+        if self.telemetry is not None:
+            queue = self.telemetry.records
+            while queue:
+                truth = queue.popleft()
+                if truth.kind in TRUTH:
+                    fresh.append(truth)
+        fresh.extend(self.tracing.readings)
+        self.tracing.readings.clear()
+        fresh.extend(self.records)
+        self.records.clear()
+        for record in fresh:
+            heapq.heappush(self._pending, (_time_of(record), next(self._count), record))
+
+    def tick(self, now: float) -> None:
+        """Write (and flush) what is older than ``now`` less the holdback."""
+        self._release(now - self.HOLDBACK)
+
+    def drain(self) -> None:
+        """Write everything gathered so far (the run is over)."""
+        self._release(math.inf)
+
+    def _release(self, until: float) -> None:
+        self._take()
+        pending = self._pending
+        while pending and pending[0][0] <= until:
+            record = heapq.heappop(pending)[2]
+            if self.writer is not None:
+                self.writer.write(record)
+            if self.keep is None or record.kind in self.keep:
+                self.kept.append(record)
+        if self.writer is not None:
+            self.writer.flush()
+
+
+TRUTH = frozenset({"pose", "collision", "placed"})
+"""The kinds of the simulator's records a trace holds (its readings come from the
+tracing robot, what the clients were given)."""
+
+JUDGED = frozenset({"pose", "collision", "placed", "verdict", "decision", "notice"})
+"""What a run that writes its trace keeps in memory for its judgement and summary
+(not the readings, most of a trace); over a serial link also the states (the
+odometry path)."""
+
+
 async def run(
     experiment: Experiment,
     *,
@@ -195,13 +288,32 @@ async def run(
     progress: bool = False,
     live: bool = False,
     partial: list[RunResult] | None = None,
+    world: World | str | Path | None = None,
+    extra: Sequence[tuple[Reactor, int | None]] = (),
+    trace: str | Path | None = None,
 ) -> RunResult:
     """Run ``experiment`` once (inside a running loop of the right time mode).
+
+    ``world`` replaces the experiment's own (its criteria are then skipped, and
+    the result's notes say so); ``extra`` adds clients of one's own after the
+    experiment's, each with its priority (``None``: its own).  ``trace``: write the
+    trace there as the run goes (flushed every :attr:`TraceStream.HOLDBACK` s or
+    so of robot time, so a crash or a kill keeps what was collected); the
+    result's in-memory trace then holds only what its judgement needs
+    (:data:`JUDGED`), so a long run's memory stays flat.
 
     If the run is cancelled (Ctrl-C), what it collected so far is appended to
     ``partial`` as a result whose trace ends with reason ``interrupted``, and the
     cancellation goes on."""
-    world = World.from_toml(experiment.world)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise RunError(f"seed: a whole number from 0, got {seed!r}")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise RunError(f"duration: a finite number of seconds above 0, got {duration!r}")
+    own_world = world is None
+    if isinstance(world, World):
+        pass
+    else:
+        world = World.from_toml(experiment.world if world is None else world)
     duration = experiment.duration if duration is None else duration
     kind, port, baud = parse_robot(robot)
     config = SimConfig(sonar=SonarConfig(noise=0.01 if sonar_noise else 0.0))
@@ -220,6 +332,8 @@ async def run(
         low_level = SerialRobot(port, baud)
     tracing = TracingRobot(low_level)
     records: list[ServerRecord] = []
+    keep = None if trace is None else (JUDGED if kind == "sim" else JUDGED | {"state"})
+    stream = TraceStream(sim.telemetry if kind == "sim" else None, tracing, records, keep)
     loop = asyncio.get_running_loop()
     started_wall, started = time.perf_counter(), loop.time()
     echo: logging.Handler | None = None
@@ -233,11 +347,48 @@ async def run(
     roster: list[ClientEntry] = []
     reason = "duration"
 
+    def header() -> TraceHeader:
+        return TraceHeader(
+            experiment=experiment.name,
+            seed=seed,
+            robot=robot,
+            world=world.spec,
+            clients=tuple(roster),
+            config={
+                "duration": duration,
+                "realtime": realtime,
+                "sonar_noise": sonar_noise,
+                "start": list(start),
+            },
+        )
+
     def finish(reason: str) -> RunResult:
-        return _result(
-            experiment, seed, robot, world, start, roster, sim, tracing, records, reason,
-            started, started_wall, duration, realtime, sonar_noise,
-        )  # fmt: skip
+        stream.drain()
+        end = TraceEnd(time=loop.time(), reason=reason)
+        if stream.writer is None and trace is not None:
+            stream.writer = open_trace(trace, header())  # it ended before it began
+            stream.drain()
+        if stream.writer is not None:
+            stream.writer.close(end)
+        result = RunResult(
+            experiment=experiment,
+            seed=seed,
+            world=world,
+            trace=Trace(header(), stream.kept, end=end),
+            sim_seconds=loop.time() - started,
+            wall_seconds=time.perf_counter() - started_wall,
+            trace_path=None if trace is None else Path(trace),
+        )
+        if own_world:
+            result.failures = experiment.check(result)
+        else:
+            if result.collisions:
+                result.failures.append(f"{result.collisions} collisions")
+            result.notes.append(
+                f"{experiment.name}'s own criteria skipped: they need its world "
+                f"({experiment.world.name}); judged: no collision"
+            )
+        return result
 
     try:
         async with contextlib.AsyncExitStack() as stack:
@@ -251,10 +402,14 @@ async def run(
             server = await stack.enter_async_context(Server(tracing, seed=seed))
             tasks.create_task(_collect(server.subscribe(), records), name="trace-collector")
             hub = await stack.enter_async_context(SensorHub(server))
-            reactors = experiment.clients(world)
-            for reactor in reactors:
-                client = hub.attach(reactor).client
+            reactors = [*experiment.clients(world)]
+            chosen: list[tuple[Reactor, int | None]] = [(r, None) for r in reactors]
+            for reactor, priority in [*chosen, *extra]:
+                client = hub.attach(reactor, priority=priority).client
                 roster.append(ClientEntry(name=client.name, id=client.id, priority=client.priority))
+            reactors.extend(reactor for reactor, _ in extra)
+            if trace is not None:
+                stream.writer = open_trace(trace, header())
             view: LiveView | str | None = open_live_view(world) if live else None
             if isinstance(view, str):
                 print(f"live view off ({view}); the trace and figure go to files", file=sys.stderr)
@@ -271,6 +426,7 @@ async def run(
             next_progress = started + 5.0
             while loop.time() < deadline:
                 await asyncio.sleep(min(0.25, deadline - loop.time()))
+                stream.tick(loop.time())
                 if progress and loop.time() >= next_progress:
                     next_progress += 5.0
                     print(f"... {loop.time() - started:.0f} of {duration:.0f} s", file=sys.stderr)
@@ -285,8 +441,15 @@ async def run(
                         reason = "finished"
                         break
     except asyncio.CancelledError:
+        result = finish("interrupted")
         if partial is not None:
-            partial.append(finish("interrupted"))
+            partial.append(result)
+        raise
+    except BaseException:
+        if stream.writer is not None:  # what was collected, up to the error
+            with contextlib.suppress(Exception):
+                stream.drain()
+            stream.writer.close(TraceEnd(time=loop.time(), reason="error"))
         raise
     finally:
         if echo is not None:
@@ -295,57 +458,8 @@ async def run(
     return finish(reason)
 
 
-def _result(
-    experiment: Experiment,
-    seed: int,
-    robot: str,
-    world: World,
-    start: Pose,
-    roster: list[ClientEntry],
-    sim: SimulatedRobot,
-    tracing: TracingRobot,
-    records: list[ServerRecord],
-    reason: str,
-    started: float,
-    started_wall: float,
-    duration: float,
-    realtime: bool,
-    sonar_noise: bool,
-) -> RunResult:
-    """The run's result, its trace in memory, ending with ``reason``."""
-    loop = asyncio.get_running_loop()
-    kind = "sim" if robot == "sim" else "serial"
-    sim_seconds = loop.time() - started
-    header = TraceHeader(
-        experiment=experiment.name,
-        seed=seed,
-        robot=robot,
-        world=world.spec,
-        clients=tuple(roster),
-        config={
-            "duration": duration,
-            "realtime": realtime,
-            "sonar_noise": sonar_noise,
-            "start": list(start),
-        },
-    )
-    truth: list[AnyRecord] = (
-        [r for r in sim.telemetry.records if r.kind in ("pose", "collision", "placed")]
-        if kind == "sim"
-        else []
-    )
-    everything: list[AnyRecord] = [*truth, *tracing.readings, *records]
-    everything.sort(key=_time_of)
-    result = RunResult(
-        experiment=experiment,
-        seed=seed,
-        world=world,
-        trace=Trace(header, everything, end=TraceEnd(time=loop.time(), reason=reason)),
-        sim_seconds=sim_seconds,
-        wall_seconds=time.perf_counter() - started_wall,
-    )
-    result.failures = experiment.check(result)
-    return result
+class RunError(CommandingSensorsError, ValueError):
+    """A run's option is out of range (named, with the value)."""
 
 
 def _odometry(server: Server) -> Pose:
@@ -390,6 +504,7 @@ def summary(result: RunResult) -> str:
             f"  {name}: {counts['accepted']} accepted, {counts['rejected']} rejected"
             + "".join(f", {counts[o]} {o}" for o in ("expired", "refused", "failed") if counts[o])
         )
+    lines.extend(f"  note: {note}" for note in result.notes)
     interrupted = result.trace.end is not None and result.trace.end.reason == "interrupted"
     if interrupted:
         lines.append(f"result: interrupted after {result.sim_seconds:.1f} s (not judged)")
@@ -411,76 +526,266 @@ def positive_seconds(text: str) -> float:
     return value
 
 
-def _parser(experiment: Experiment) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog=f"python -m examples.{experiment.name}", description=experiment.title
-    )
-    parser.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+def seed_number(text: str) -> int:
+    """An argparse type: a seed, a whole number from 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value}: give a whole number from 0")
+    return value
+
+
+def robot_spec(text: str) -> str:
+    """An argparse type: ``sim`` or ``serial:PORT[@BAUD]``, a port that is a path
+    existing now (a pyserial URL such as ``socket://`` is left to the link)."""
+    try:
+        kind, port, _ = parse_robot(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix("--robot: ")) from None
+    if kind == "serial" and port is not None and "://" not in port:
+        if port.startswith(("/", ".")) and not Path(port).exists():
+            raise argparse.ArgumentTypeError(f"{text!r}: the port {port} does not exist")
+    return text
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose complaint is one line (and exit status 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message} (--help lists the options)\n")
+
+
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+"""What a figure may be written as (by its path's suffix)."""
+
+
+class OutputError(CommandingSensorsError, ValueError):
+    """An output path that cannot be written (or would overwrite an input)."""
+
+
+def prepare_output(path: Path, what: str) -> Path:
+    """Check that ``path`` can be written, before the run: its folder exists (only
+    its last level is made, and only if the folder above it exists), it is not a
+    folder, and it may be written.  Raises :class:`OutputError` naming it."""
+    folder = path.parent
+    if not folder.exists():
+        if not folder.parent.is_dir():
+            raise OutputError(f"{what} {path}: the folder {folder.parent} does not exist")
+        try:
+            folder.mkdir()
+        except OSError as error:
+            raise OutputError(f"{what} {path}: cannot make {folder}: {error.strerror}") from None
+    if not folder.is_dir():
+        raise OutputError(f"{what} {path}: {folder} is not a folder")
+    if path.is_dir():
+        raise OutputError(f"{what} {path}: is a folder")
+    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise OutputError(f"{what} {path}: cannot be written (permission denied)")
+    return path
+
+
+def figure_path(plot: Path | str, name: str) -> Path:
+    """Where ``--plot PATH`` writes: into it as ``name`` when it is a folder (or
+    ends with ``/``), with ``.png`` added when it has no suffix; a suffix not in
+    :data:`FIGURE_SUFFIXES` raises :class:`OutputError`."""
+    text = str(plot)
+    path = Path(plot)
+    if text.endswith(("/", os.sep)) or path.is_dir():
+        return path / name
+    if not path.suffix:
+        return path.with_suffix(".png")
+    if path.suffix.lower() not in FIGURE_SUFFIXES:
+        known = ", ".join(FIGURE_SUFFIXES)
+        raise OutputError(f"figure {path}: {path.suffix} is not a figure format ({known})")
+    return path
+
+
+def trace_path_checked(path: Path) -> Path:
+    """``path`` as a trace: its suffix names a trace format (``.jsonl``)."""
+    if path.suffix.lower() not in TRACE_FORMATS:
+        known = ", ".join(sorted(TRACE_FORMATS))
+        raise OutputError(f"trace {path}: a trace is written as {known}")
+    return path
+
+
+def plan_outputs(
+    trace: Path | None,
+    plot: Path | None,
+    out: Path,
+    stem: str,
+    inputs: Sequence[Path] = (),
+) -> tuple[Path, Path]:
+    """The trace and the figure a run writes, checked before it starts: ``trace``
+    or ``out/STEM.jsonl``; ``plot`` (see :func:`figure_path`) or the trace's path
+    with ``.png``.  Neither may be an input, nor the other.  Raises
+    :class:`OutputError`."""
+    trace_path = trace_path_checked(trace or out / f"{stem}.jsonl")
+    plot_path = trace_path.with_suffix(".png") if plot is None else figure_path(plot, f"{stem}.png")
+    if _same(trace_path, plot_path):
+        raise OutputError(f"figure {plot_path}: the same file as the trace")
+    for path, what in ((trace_path, "trace"), (plot_path, "figure")):
+        if any(_same(path, given) for given in inputs):
+            raise OutputError(f"{what} {path}: would overwrite an input")
+        prepare_output(path, what)
+    return trace_path, plot_path
+
+
+def _same(a: Path, b: Path) -> bool:
+    return a.resolve() == b.resolve()
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """While inside, SIGTERM is handled like Ctrl-C (SIGINT): the run stops, its
+    trace is closed with reason ``interrupted``, and the summary is printed."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    def interrupt(signum: int, frame: object) -> None:
+        signal.raise_signal(signal.SIGINT)
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def add_run_options(parser: argparse.ArgumentParser, duration: float | None) -> None:
+    """The options every experiment runner (and ``run RUN.toml``) shares."""
+    parser.add_argument("--seed", type=seed_number, default=None, help="random seed (default 1)")
     parser.add_argument("--realtime", action="store_true", help="run with the wall clock")
     parser.add_argument(
         "--duration",
         type=positive_seconds,
         default=None,
-        help=f"robot seconds (default {experiment.duration:g})",
+        help="robot seconds" + (f" (default {duration:g})" if duration else ""),
     )
-    parser.add_argument("--robot", default="sim", help="sim (default) or serial:PORT[@BAUD]")
-    parser.add_argument("--plot", type=Path, default=None, help="figure path (PNG)")
-    parser.add_argument("--trace", type=Path, default=None, help="trace path (JSON lines)")
+    parser.add_argument(
+        "--robot", type=robot_spec, default=None, help="sim (default) or serial:PORT[@BAUD]"
+    )
+    parser.add_argument("--plot", type=Path, default=None, help="figure path (.png, .pdf, .svg)")
+    parser.add_argument("--trace", type=Path, default=None, help="trace path (.jsonl)")
     parser.add_argument(
         "--out",
         type=Path,
         default=Path("out"),
-        help="folder for the default trace and figure (default ./out)",
+        help="folder for the trace and the figure when --trace and --plot are not given "
+        "(default ./out)",
     )
     parser.add_argument("--quiet", action="store_true", help="only the summary")
     parser.add_argument("--no-noise", action="store_true", help="turn sonar noise off")
+
+
+def _parser(experiment: Experiment) -> argparse.ArgumentParser:
+    parser = Parser(prog=f"python -m examples.{experiment.name}", description=experiment.title)
+    add_run_options(parser, experiment.duration)
+    parser.add_argument(
+        "--world",
+        type=Path,
+        default=None,
+        help="any world file instead of the experiment's (its own criteria are then skipped)",
+    )
+    parser.add_argument(
+        "--client",
+        nargs="+",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="add a client of one's own: MODULE:CLASS[:PRIORITY] then its parameters as "
+        "KEY=VALUE (TOML values: 0.5, true, 'text'); repeatable",
+    )
     return parser
 
 
 def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
     """The command line of an experiment; returns the exit status (0: success)."""
-    args = _parser(experiment).parse_args(argv)
-    logging.basicConfig(
-        level=logging.ERROR if args.quiet else logging.WARNING, format="%(message)s"
-    )
+    from .runfile import RunFileError, client_from_words
+
+    parser = _parser(experiment)
+    args = parser.parse_args(argv)
+    seed = 1 if args.seed is None else args.seed
+    robot = args.robot or "sim"
     try:
-        parse_robot(args.robot)
-    except ValueError as error:
-        print(error, file=sys.stderr)
+        world = World.from_toml(args.world) if args.world is not None else None
+        extra = [client_from_words(words, world) for words in args.client]
+        inputs = [experiment.world, *([args.world] if args.world else [])]
+        trace_path, plot_path = plan_outputs(
+            args.trace, args.plot, args.out, f"{experiment.name}-seed{seed}", inputs
+        )
+    except (WorldError, RunFileError, OutputError) as error:
+        print(f"{parser.prog}: {error}", file=sys.stderr)
         return 2
-    if args.robot != "sim":
-        seconds = args.duration or experiment.duration
+    return execute(
+        experiment,
+        trace_path=trace_path,
+        plot_path=plot_path,
+        seed=seed,
+        duration=args.duration,
+        robot=robot,
+        realtime=args.realtime,
+        sonar_noise=not args.no_noise,
+        quiet=args.quiet,
+        world=world,
+        extra=extra,
+    )
+
+
+def execute(
+    experiment: Experiment,
+    *,
+    trace_path: Path,
+    plot_path: Path,
+    seed: int,
+    duration: float | None,
+    robot: str,
+    realtime: bool,
+    sonar_noise: bool,
+    quiet: bool,
+    world: World | None = None,
+    extra: Sequence[tuple[Reactor, int | None]] = (),
+) -> int:
+    """Run, print the summary, write the figure; the exit status (0: success, 1:
+    not, 2: could not run, 130: interrupted).  The outputs were checked before."""
+    logging.basicConfig(level=logging.ERROR if quiet else logging.WARNING, format="%(message)s")
+    if robot != "sim":
+        seconds = duration or experiment.duration
         print(
-            f"{args.robot}: a serial robot runs in real time (up to {seconds:g} s); "
-            f"the emulator must serve this experiment's world ({experiment.world.name})",
+            f"{robot}: a serial robot runs in real time (up to {seconds:g} s); "
+            f"the emulator must serve this run's world "
+            f"({(world.source if world is not None else experiment.world.name)})",
             file=sys.stderr,
         )
     partial: list[RunResult] = []
     try:
-        result = run_sync(
-            experiment,
-            partial=partial,
-            seed=args.seed,
-            duration=args.duration,
-            robot=args.robot,
-            realtime=args.realtime,
-            sonar_noise=not args.no_noise,
-            quiet=args.quiet,
-            progress=args.realtime or args.robot != "sim",
-            live=args.realtime and not args.quiet,
-        )
-    except (RobotError, WorldError) as error:
+        with sigterm_as_interrupt():
+            result = run_sync(
+                experiment,
+                partial=partial,
+                seed=seed,
+                duration=duration,
+                robot=robot,
+                realtime=realtime,
+                sonar_noise=sonar_noise,
+                quiet=quiet,
+                progress=realtime or robot != "sim",
+                live=realtime and not quiet,
+                world=world,
+                extra=extra,
+                trace=trace_path,
+            )
+    except (RobotError, WorldError, TraceError, RunError) as error:
         print(f"error: {error}", file=sys.stderr)
+        if trace_path.exists():
+            print(f"trace (up to the error): {trace_path}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         if not partial:
             raise
         result = partial[0]
-        print("interrupted: writing what was collected", file=sys.stderr)
-    trace_path = args.trace or args.out / f"{experiment.name}-seed{args.seed}.jsonl"
-    trace = result.trace
-    result.trace_path = write_trace(trace_path, trace.header, trace.records, end=trace.end)
-    plot_path = args.plot or trace_path.with_suffix(".png")
+        print("interrupted: the trace holds what was collected", file=sys.stderr)
     print(summary(result))
     print(f"trace: {result.trace_path}")
     try:

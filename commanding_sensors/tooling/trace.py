@@ -11,15 +11,22 @@ Every line is one record with a ``kind`` field; :func:`read_trace` turns a line 
 is not a valid record into a :class:`TraceError` naming its line number, and keeps
 the records before it (``error.trace``).  A trace cut cleanly between two lines
 loads without an error but has no end record: :attr:`Trace.complete` says so.
+
+A run writes its trace as it goes, through a :class:`TraceWriter` (open with a
+header, ``write(record)``, ``flush()``, ``close(end)``) that :func:`open_trace`
+picks by the file's suffix from :data:`TRACE_FORMATS` (``.jsonl``: JSON lines;
+another format registers its writer there).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import re
-from collections.abc import Iterable, Sequence
+import time
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import IO, Annotated, Any, Literal, Protocol
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
@@ -31,14 +38,18 @@ from ..sim.telemetry import CollisionRecord, CommandRecord, PlacedRecord, PoseRe
 from ..sim.world import WorldFile
 
 __all__ = [
+    "TRACE_FORMATS",
     "TRACE_VERSION",
     "ClientEntry",
+    "JsonLinesWriter",
     "Trace",
     "TraceEnd",
     "TraceError",
     "TraceHeader",
     "TraceRecord",
+    "TraceWriter",
     "TracingRobot",
+    "open_trace",
     "parse_jsonl",
     "parse_record",
     "read_trace",
@@ -65,7 +76,7 @@ class TraceHeader(BaseModel):
     model_config = ConfigDict(frozen=True, ser_json_inf_nan="constants")
 
     kind: Literal["header"] = "header"
-    version: int = TRACE_VERSION
+    version: Annotated[int, Field(strict=True)] = TRACE_VERSION
     experiment: str
     seed: int
     robot: str
@@ -77,7 +88,8 @@ class TraceHeader(BaseModel):
 class TraceEnd(BaseModel):
     """The last line of a trace written whole: when the run ended (loop time) and
     why (``"finished"``: the experiment's goal was met; ``"duration"``: its time
-    was up; ``"interrupted"``: stopped by the user or an error)."""
+    was up; ``"interrupted"``: stopped by the user (Ctrl-C, SIGTERM); ``"error"``:
+    stopped by an error)."""
 
     model_config = ConfigDict(frozen=True)
 
@@ -144,7 +156,7 @@ class TraceError(CommandingSensorsError, ValueError):
     ``trace`` holds the records of the lines before it."""
 
     def __init__(self, path: str, line: int, why: str, trace: Trace | None) -> None:
-        super().__init__(f"{path}, line {line}: {why}")
+        super().__init__(f"{path}, line {line}: {why}" if line else f"{path}: {why}")
         self.path = path
         self.line = line
         self.trace = trace
@@ -169,24 +181,101 @@ def parse_jsonl(lines: str | Iterable[str]) -> list[TraceRecord]:
     return [parse_record(line) for line in lines if line.strip()]
 
 
+class TraceWriter(Protocol):
+    """Where a run's records go while it runs.  Made by a format's opener (see
+    :data:`TRACE_FORMATS`) with the path and the header, which it writes first;
+    then ``write`` each record (in time order), ``flush`` to hand what was written
+    to the operating system (a run calls it at least once a second of robot time,
+    so a crash or a kill keeps what was collected), and ``close`` once, with the
+    end record if the run got that far."""
+
+    path: Path
+
+    def write(self, record: BaseModel) -> None: ...
+
+    def flush(self) -> None: ...
+
+    def close(self, end: TraceEnd | None = None) -> None: ...
+
+
+SYNC_EVERY = 1.0
+"""s of wall time: how often a flush also asks the disk to keep the data (fsync),
+so a power cut loses at most this much; a flush in between is one system call."""
+
+
+class JsonLinesWriter:
+    """The JSON-lines :class:`TraceWriter`: one record a line, the header first."""
+
+    def __init__(self, path: Path, header: TraceHeader) -> None:
+        self.path = path
+        self._file: IO[str] | None = path.open("w", encoding="utf-8")
+        self._synced = time.monotonic()
+        self.write(header)
+        self.flush()
+
+    def write(self, record: BaseModel) -> None:
+        if self._file is None:
+            raise ValueError(f"{self.path}: the trace is closed")
+        self._file.write(record.model_dump_json() + "\n")
+
+    def flush(self) -> None:
+        if self._file is None:
+            return
+        self._file.flush()
+        if time.monotonic() - self._synced >= SYNC_EVERY:
+            os.fsync(self._file.fileno())
+            self._synced = time.monotonic()
+
+    def close(self, end: TraceEnd | None = None) -> None:
+        if self._file is None:
+            return
+        try:
+            if end is not None:
+                self.write(end)
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+            self._file = None
+
+
+TRACE_FORMATS: dict[str, Callable[[Path, TraceHeader], TraceWriter]] = {
+    ".jsonl": JsonLinesWriter,
+}
+"""The trace formats by file suffix: each opens a :class:`TraceWriter`."""
+
+
+def open_trace(path: str | Path, header: TraceHeader) -> TraceWriter:
+    """Open a trace at ``path`` in the format its suffix names, the header written;
+    an unknown suffix raises :class:`TraceError` naming the known ones."""
+    path = Path(path)
+    opener = TRACE_FORMATS.get(path.suffix.lower())
+    if opener is None:
+        known = ", ".join(sorted(TRACE_FORMATS))
+        raise TraceError(str(path), 0, f"a trace is written as one of {known}", None)
+    return opener(path, header)
+
+
 def write_trace(
     path: str | Path,
     header: TraceHeader,
     records: Iterable[BaseModel],
     end: TraceEnd | None = None,
 ) -> Path:
-    """Write ``header``, ``records`` and, last, ``end`` as JSON lines; returns the
-    path.  Without ``end`` the trace reads back as incomplete."""
+    """Write ``header``, ``records`` and, last, ``end`` in the format of ``path``'s
+    suffix; returns the path.  Without ``end`` the trace reads back as incomplete."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", encoding="utf-8") as out:
-        out.write(to_jsonl([header]))
+    writer = open_trace(path, header)
+    try:
         for record in records:
             if isinstance(record, TraceEnd):
                 raise ValueError("the end record goes in write_trace's end, not its records")
-            out.write(to_jsonl([record]))
-        if end is not None:
-            out.write(to_jsonl([end]))
+            writer.write(record)
+    except BaseException:
+        writer.close()
+        raise
+    writer.close(end)
     return path
 
 
@@ -229,12 +318,18 @@ def read_trace(path: str | Path) -> Trace:
                 record = parse_record(line)
             except (ValidationError, ValueError) as error:
                 raise bad(number, _why(error)) from None
+            except RecursionError:
+                raise bad(number, "not a valid record: nested too deeply") from None
             if isinstance(record, TraceHeader):
                 if header is not None:
                     raise bad(number, "a second header")
-                if record.version > TRACE_VERSION:
-                    newer = f"trace version {record.version} is newer than {TRACE_VERSION}"
-                    raise bad(number, newer)
+                if record.version != TRACE_VERSION:
+                    which = "newer than" if record.version > TRACE_VERSION else "not"
+                    raise bad(
+                        number,
+                        f"trace version {record.version} is {which} the version this "
+                        f"reads ({TRACE_VERSION})",
+                    )
                 header = record
             elif header is None:
                 raise bad(number, "the first record is not a header")
