@@ -16,7 +16,7 @@ import sys
 import time
 from collections import defaultdict
 
-from commanding_sensors.tooling.runner import Experiment, RunResult, run_sync
+from commanding_sensors.tooling.runner import Experiment, Parser, RunResult, run_sync, seed_number
 
 NAMES = ("experiment1", "experiment2", "experiment3")
 
@@ -63,9 +63,13 @@ def at_least_one(text: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m examples.campaign", description=__doc__)
+    parser = Parser(
+        prog="python -m examples.campaign",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--seeds", type=at_least_one, default=20, help="runs per experiment (20)")
-    parser.add_argument("--first", type=int, default=1, help="first seed (1)")
+    parser.add_argument("--first", type=seed_number, default=1, help="first seed (1)")
     parser.add_argument("--only", choices=NAMES, default=None, help="one experiment only")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.ERROR, format="%(message)s")

@@ -38,6 +38,7 @@ from commanding_sensors.frames import Frame, Reactor, Status
 from commanding_sensors.sensing import SensorHub
 from commanding_sensors.sensors import ReactionConfig
 from commanding_sensors.server import Subscription
+from commanding_sensors.tooling.runner import Parser, positive_seconds, seed_number
 
 WORLD = Path(__file__).parent / "worlds" / "two_doors.toml"
 
@@ -53,6 +54,10 @@ async def show(stream: Subscription, quiet: bool) -> None:
     async for record in stream:
         if record.kind == "verdict" and not quiet:
             print(record.log_line())
+        elif record.kind == "notice" and record.event == "control" and not quiet:
+            print(f"Control: {record.detail} ({record.client})")
+        elif record.kind == "notice" and record.event == "idle" and not quiet:
+            print(f"Idle: {record.detail}" if record.detail else "Idle")
         elif record.kind == "notice" and record.event == "connect":
             print(f"{record.client}: {record.detail.split(',')[0]}")
         elif record.kind == "notice" and record.event in ("disconnect", "priority"):
@@ -111,11 +116,17 @@ async def main(seed: int, realtime: bool, quiet: bool, duration: float) -> int:
 
 
 def cli(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m examples.supervisor", description=__doc__)
-    parser.add_argument("--seed", type=int, default=1)
+    parser = Parser(
+        prog="python -m examples.supervisor",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--seed", type=seed_number, default=1, help="random seed (default 1)")
     parser.add_argument("--realtime", action="store_true", help="run with the wall clock")
     parser.add_argument("--quiet", action="store_true", help="phases and clients only")
-    parser.add_argument("--duration", type=float, default=120.0, help="robot seconds at most")
+    parser.add_argument(
+        "--duration", type=positive_seconds, default=120.0, help="robot seconds at most (120)"
+    )
     args = parser.parse_args(argv)
     return clock.run(
         main(args.seed, args.realtime, args.quiet, args.duration), realtime=args.realtime

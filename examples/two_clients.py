@@ -8,13 +8,12 @@ Runs in fast (virtual) time unless ``--realtime`` is given.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import logging
 from pathlib import Path
 
 from commanding_sensors import Client, Command, Server, SimulatedRobot, World, clock
-from commanding_sensors.tooling.runner import positive_seconds
+from commanding_sensors.tooling.runner import Parser, positive_seconds, seed_number
 
 WORLD = Path(__file__).parent / "worlds" / "wall_between.toml"
 
@@ -46,13 +45,11 @@ async def main(seconds: float, realtime: bool, seed: int) -> None:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(
-        prog="python -m examples.two_clients", description=__doc__.splitlines()[0]
-    )
+    parser = Parser(prog="python -m examples.two_clients", description=__doc__.splitlines()[0])
     parser.add_argument(
         "--duration", type=positive_seconds, default=20.0, help="robot seconds (default 20)"
     )
-    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--seed", type=seed_number, default=1, help="random seed (default 1)")
     parser.add_argument("--realtime", action="store_true", help="advance with the wall clock")
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")

@@ -15,6 +15,7 @@ It prints the client roster, one line per verdict in the paper's style
 from __future__ import annotations
 
 import argparse
+import array
 import asyncio
 import contextlib
 import heapq
@@ -40,11 +41,12 @@ from ..body import to_world, to_world_pose
 from ..commands import Outcome, Verdict
 from ..errors import CommandingSensorsError
 from ..frames import Reactor
-from ..robot import Pose, Robot, RobotError
+from ..robot import Pose, Robot, RobotError, RobotState
 from ..sensing import SensorHub
-from ..server import Server, ServerRecord, Subscription
+from ..server import Decision, Notice, Server, ServerRecord, Subscription
 from ..sim import SimConfig, SimulatedRobot, Telemetry, World, WorldError
 from ..sim.sensors import SonarConfig
+from ..sim.telemetry import PoseRecord
 from .figures import FiguresUnavailable, plot_trace
 from .live import LiveView, open_live_view
 from .trace import (
@@ -58,6 +60,7 @@ from .trace import (
     TraceWriter,
     TracingRobot,
     open_trace,
+    read_trace,
 )
 
 __all__ = ["Experiment", "RunResult", "main", "run", "run_sync"]
@@ -102,6 +105,13 @@ class RunResult:
     """What could not be judged (e.g. anything needing the truth, over serial)."""
     trace_path: Path | None = None
     plot_path: Path | None = None
+    tallies: Tallies | None = None
+    """A run that wrote its trace as it went counts its verdicts and its control
+    spans here, as they pass, instead of keeping every verdict and notice."""
+    poses: np.ndarray | None = None
+    """A run that wrote its trace as it went keeps its path here, not as records:
+    the true poses (simulator) or the odometry (serial, in the robot's frame), one
+    ``(x, y, heading)`` row each."""
 
     @property
     def success(self) -> bool:
@@ -110,7 +120,9 @@ class RunResult:
     @property
     def has_truth(self) -> bool:
         """True when the run knows the true pose (the simulator), not only odometry."""
-        return bool(self.trace.of_kind("pose"))
+        return bool(self.trace.of_kind("pose")) or (
+            self.poses is not None and len(self.poses) > 0 and self.trace.header.robot == "sim"
+        )
 
     @property
     def collisions(self) -> int:
@@ -127,13 +139,18 @@ class RunResult:
     @property
     def true_path(self) -> list[Pose]:
         """The true poses (simulator only; empty for a serial robot)."""
+        if self.poses is not None:
+            return [Pose(*row) for row in self.poses.tolist()] if self.has_truth else []
         return [p.true_pose for p in self.trace.of_kind("pose")]
 
     @property
     def odometry_path(self) -> list[Pose]:
         """The odometry of every state reading, in the world frame."""
-        poses = [s.pose for s in self.trace.of_kind("state")]
-        return [Pose(*p) for p in to_world(self.world.start, np.reshape(poses, (-1, 3))).tolist()]
+        if self.poses is not None and not self.has_truth:
+            poses = self.poses
+        else:
+            poses = np.reshape([s.pose for s in self.trace.of_kind("state")], (-1, 3))
+        return [Pose(*p) for p in to_world(self.world.start, poses).tolist()]
 
     @property
     def path(self) -> list[Pose]:
@@ -146,24 +163,21 @@ class RunResult:
         return sum(math.dist(a[:2], b[:2]) for a, b in itertools.pairwise(path))
 
     def verdict_counts(self) -> dict[str, Counter[str]]:
-        counts: dict[str, Counter[str]] = {}
+        if self.tallies is not None:
+            return self.tallies.counts
+        tallies = Tallies()
         for verdict in self.trace.verdicts:
-            counts.setdefault(verdict.client, Counter())[verdict.outcome.value] += 1
-        return counts
+            tallies.add(verdict)
+        return tallies.counts
 
     def control_share(self) -> dict[str, float]:
         """The share of the run each client was in control (idle not counted)."""
-        spans: dict[str, float] = {}
-        current: tuple[str, float] | None = None
-        for notice in self.trace.of_kind("notice"):
-            if notice.event in ("control", "idle", "stop"):
-                if current is not None:
-                    spans[current[0]] = spans.get(current[0], 0.0) + notice.time - current[1]
-                current = (notice.client, notice.time) if notice.event == "control" else None
-        if current is not None:
-            spans[current[0]] = spans.get(current[0], 0.0) + self.sim_seconds - current[1]
-        total = sum(spans.values()) or 1.0
-        return {name: share / total for name, share in spans.items()}
+        tallies = self.tallies
+        if tallies is None:
+            tallies = Tallies()
+            for notice in self.trace.of_kind("notice"):
+                tallies.add(notice)
+        return tallies.shares(self.trace.end.time if self.trace.end else math.inf)
 
     def took_over(self, client_id: int, loser_id: int | None = None) -> bool:
         """True if client ``client_id`` won a decision (against ``loser_id``'s command
@@ -199,6 +213,40 @@ def parse_robot(spec: str) -> tuple[str, str | None, int]:
     raise ValueError(f"--robot: {spec!r} is neither 'sim' nor 'serial:PORT[@BAUD]'")
 
 
+class Tallies:
+    """What a run's summary counts, counted as its records pass: the verdicts of
+    each client by outcome, and how long each client was in control (from the
+    ``control`` notices to the next ``control``, ``idle`` or ``stop``)."""
+
+    def __init__(self) -> None:
+        self.counts: dict[str, Counter[str]] = {}
+        self.spans: dict[str, float] = {}
+        self._current: tuple[str, float] | None = None
+
+    def add(self, record: AnyRecord) -> None:
+        if isinstance(record, Verdict):
+            self.counts.setdefault(record.client, Counter())[record.outcome.value] += 1
+        elif isinstance(record, Notice) and record.event in ("control", "idle", "stop"):
+            self._close(record.time)
+            if record.event == "control" and record.client is not None:
+                self._current = (record.client, record.time)
+
+    def _close(self, now: float) -> None:
+        if self._current is not None:
+            name, since = self._current
+            self.spans[name] = self.spans.get(name, 0.0) + now - since
+        self._current = None
+
+    def shares(self, end: float) -> dict[str, float]:
+        """Each client's share of the time someone was in control, up to ``end``."""
+        spans = dict(self.spans)
+        if self._current is not None and math.isfinite(end):
+            name, since = self._current
+            spans[name] = spans.get(name, 0.0) + end - since
+        total = sum(spans.values()) or 1.0
+        return {name: share / total for name, share in spans.items()}
+
+
 class TraceStream:
     """A run's records, gathered from their three sources as the run goes: the
     simulator's truth (``telemetry``: poses, collisions, placements), the readings
@@ -208,7 +256,15 @@ class TraceStream:
     the last :data:`HOLDBACK` seconds (a source may still add records a little
     older than the newest), and writes the rest in time order to ``writer`` and
     flushes it.  ``kept`` is what the run's in-memory :class:`Trace` holds: every
-    record when ``keep`` is ``None``, else only the kinds in ``keep``.
+    record when ``keep`` is ``None``; else the kinds in ``keep``, of the decisions
+    the first :data:`DECISIONS_EACH` of each kind of contest (who won, with which
+    command, against whom: enough to tell whether a client ever took over; the
+    trace holds them all), of the notices not the frequent ones
+    (:data:`FREQUENT_NOTICES`; control is counted in ``tallies`` with the
+    verdicts), and the path
+    (the ``path`` kind's poses: ``pose`` records' true poses, or ``state``
+    readings' odometry) is then kept as three numbers a pose in ``poses``, so a
+    long run's memory stays flat.
     """
 
     HOLDBACK = 0.5
@@ -220,11 +276,16 @@ class TraceStream:
         tracing: TracingRobot,
         records: list[ServerRecord],
         keep: frozenset[str] | None = None,
+        path: str = "pose",
     ) -> None:
         self.telemetry = telemetry
         self.tracing = tracing
         self.records = records
         self.keep = keep
+        self.path_kind = path
+        self.poses = array.array("d")
+        self.tallies = Tallies()
+        self._contests: Counter[tuple[int | None, str, frozenset[int]]] = Counter()
         self.writer: TraceWriter | None = None
         self.kept: list[AnyRecord] = []
         self._pending: list[tuple[float, int, AnyRecord]] = []
@@ -253,6 +314,20 @@ class TraceStream:
         """Write everything gathered so far (the run is over)."""
         self._release(math.inf)
 
+    def _worth_keeping(self, record: AnyRecord) -> bool:
+        if isinstance(record, Decision):
+            winner = record.winner
+            contest = (
+                None if winner is None else winner.client_id,
+                "" if winner is None else winner.command.name,
+                frozenset(loser.client_id for loser in record.losers),
+            )
+            self._contests[contest] += 1
+            return self._contests[contest] <= DECISIONS_EACH
+        if isinstance(record, Notice):
+            return record.event not in FREQUENT_NOTICES
+        return True
+
     def _release(self, until: float) -> None:
         self._take()
         pending = self._pending
@@ -260,8 +335,16 @@ class TraceStream:
             record = heapq.heappop(pending)[2]
             if self.writer is not None:
                 self.writer.write(record)
-            if self.keep is None or record.kind in self.keep:
+            self.tallies.add(record)
+            if self.keep is None:
                 self.kept.append(record)
+            elif record.kind in self.keep and self._worth_keeping(record):
+                self.kept.append(record)
+            elif record.kind == self.path_kind:
+                if isinstance(record, PoseRecord):
+                    self.poses.extend(record.true_pose)
+                elif isinstance(record, RobotState):
+                    self.poses.extend(record.pose)
         if self.writer is not None:
             self.writer.flush()
 
@@ -270,10 +353,16 @@ TRUTH = frozenset({"pose", "collision", "placed"})
 """The kinds of the simulator's records a trace holds (its readings come from the
 tracing robot, what the clients were given)."""
 
-JUDGED = frozenset({"pose", "collision", "placed", "verdict", "decision", "notice"})
-"""What a run that writes its trace keeps in memory for its judgement and summary
-(not the readings, most of a trace); over a serial link also the states (the
-odometry path)."""
+FREQUENT_NOTICES = frozenset({"control", "idle", "lock", "unlock", "release"})
+"""Notices a run that writes its trace leaves to the trace (an emergency is kept:
+over a serial link the bumpers' are its collisions)"""
+
+DECISIONS_EACH = 20
+"""How many decisions of each kind of contest a run that writes its trace keeps"""
+
+JUDGED = frozenset({"collision", "placed", "decision", "notice"})
+"""What a run that writes its trace keeps in memory as records for its judgement
+and summary (not the readings, most of a trace); its path it keeps as numbers."""
 
 
 async def run(
@@ -332,8 +421,14 @@ async def run(
         low_level = SerialRobot(port, baud)
     tracing = TracingRobot(low_level)
     records: list[ServerRecord] = []
-    keep = None if trace is None else (JUDGED if kind == "sim" else JUDGED | {"state"})
-    stream = TraceStream(sim.telemetry if kind == "sim" else None, tracing, records, keep)
+    keep = None if trace is None else JUDGED
+    stream = TraceStream(
+        sim.telemetry if kind == "sim" else None,
+        tracing,
+        records,
+        keep,
+        path="pose" if kind == "sim" else "state",
+    )
     loop = asyncio.get_running_loop()
     started_wall, started = time.perf_counter(), loop.time()
     echo: logging.Handler | None = None
@@ -378,6 +473,8 @@ async def run(
             sim_seconds=loop.time() - started,
             wall_seconds=time.perf_counter() - started_wall,
             trace_path=None if trace is None else Path(trace),
+            poses=None if keep is None else np.reshape(stream.poses, (-1, 3)),
+            tallies=None if keep is None else stream.tallies,
         )
         if own_world:
             result.failures = experiment.check(result)
@@ -733,6 +830,17 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
     )
 
 
+def _whole(path: Path) -> Trace:
+    """The trace written to ``path``, read back whole for the figure (a run that
+    writes its trace keeps only what its judgement needs)."""
+    try:
+        return read_trace(path)
+    except TraceError as error:
+        if error.trace is None:
+            raise
+        return error.trace
+
+
 def execute(
     experiment: Experiment,
     *,
@@ -789,7 +897,7 @@ def execute(
     print(summary(result))
     print(f"trace: {result.trace_path}")
     try:
-        result.plot_path = plot_trace(result.trace, plot_path)
+        result.plot_path = plot_trace(_whole(trace_path), plot_path)
         print(f"figure: {result.plot_path}")
     except FiguresUnavailable as error:
         print(f"figure: not drawn ({error})")
