@@ -1,23 +1,10 @@
-"""``python -m examples``: list the runnable examples, one line each."""
+"""``python -m examples`` from the repository's root: the same as
+``python -m commanding_sensors.examples``, which runs from any folder
+(the example lives in :mod:`commanding_sensors.examples.__main__`)."""
 
-from __future__ import annotations
-
-import importlib
-import pkgutil
-from pathlib import Path
-
-HERE = Path(__file__).parent
-
-
-def main() -> None:
-    print("Runnable examples (python -m examples.NAME --help for options):")
-    for module in sorted(pkgutil.iter_modules([str(HERE)]), key=lambda m: m.name):
-        if module.name.startswith("_"):
-            continue
-        doc = importlib.import_module(f"examples.{module.name}").__doc__ or ""
-        first = doc.strip().splitlines()[0] if doc.strip() else ""
-        print(f"  {module.name:<14} {first}")
-
+import runpy
 
 if __name__ == "__main__":
-    main()
+    runpy.run_module("commanding_sensors.examples.__main__", run_name="__main__", alter_sys=True)
+else:
+    from commanding_sensors.examples.__main__ import *  # noqa: F403  (its names, as before)

@@ -73,6 +73,7 @@ __all__ = [
     "RunFileError",
     "client_from_words",
     "load_run_file",
+    "load_world",
     "main",
     "make_client",
 ]
@@ -143,6 +144,14 @@ def read_toml_file(path: Path) -> dict[str, Any]:
         raise RunFileError(f"{path}: not valid TOML: {error}") from None
     except RecursionError:
         raise RunFileError(f"{path}: not valid TOML: nested too deeply") from None
+
+
+def load_world(path: str | Path) -> World:
+    """A world file, read here so that a file that is not UTF-8 text, or nested
+    too deeply, is named in the error too; raises :class:`RunFileError` or
+    :class:`~commanding_sensors.sim.WorldError`."""
+    path = Path(path)
+    return World.from_dict(read_toml_file(path), source=str(path))
 
 
 def load_run_file(path: str | Path) -> RunFile:
@@ -297,7 +306,7 @@ def plan(
     or :class:`~commanding_sensors.sim.WorldError`."""
     folder = path.parent
     world_path = (folder / spec.world).resolve()
-    world = World.from_toml(world_path)
+    world = load_world(world_path)
     base = None
     if spec.experiment is not None:
         base = experiment_named(spec.experiment, f"{path}: field experiment")

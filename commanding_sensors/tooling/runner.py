@@ -799,14 +799,19 @@ def _parser(experiment: Experiment) -> argparse.ArgumentParser:
 
 def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
     """The command line of an experiment; returns the exit status (0: success)."""
-    from .runfile import RunFileError, client_from_words
+    from .runfile import RunFileError, client_from_words, load_world
 
     parser = _parser(experiment)
     args = parser.parse_args(argv)
     seed = 1 if args.seed is None else args.seed
     robot = args.robot or "sim"
     try:
-        world = World.from_toml(args.world) if args.world is not None else None
+        world = load_world(args.world) if args.world is not None else None
+        if world is not None:
+            try:  # the experiment's clients may need something of the world (a goal)
+                experiment.clients(world)
+            except ValueError as error:
+                raise RunFileError(str(error)) from None
         extra = [client_from_words(words, world) for words in args.client]
         inputs = [experiment.world, *([args.world] if args.world else [])]
         trace_path, plot_path = plan_outputs(

@@ -1,0 +1,10 @@
+"""``python -m examples.front_stop`` from the repository's root: the same as
+``python -m commanding_sensors.examples.front_stop``, which runs from any folder
+(the example lives in :mod:`commanding_sensors.examples.front_stop`)."""
+
+import runpy
+
+if __name__ == "__main__":
+    runpy.run_module("commanding_sensors.examples.front_stop", run_name="__main__", alter_sys=True)
+else:
+    from commanding_sensors.examples.front_stop import *  # noqa: F403  (its names, as before)
