@@ -104,30 +104,45 @@ class Command(BaseModel):
     # Constructors, one per command, so user code reads like the paper.
     @classmethod
     def reset(cls, *, ttl: float | None = None) -> Command:
+        """RESET: zero the odometry (the pose becomes (0, 0, 0) where the robot is);
+        the motion is not changed.  ``ttl``: seconds after which, not yet decided,
+        it expires (every constructor takes one)."""
         return cls(name=CommandName.RESET, ttl=ttl)
 
     @classmethod
     def stop(cls, *, ttl: float | None = None) -> Command:
+        """STOP: brake to a standstill (both speeds 0; a turn under way is dropped)."""
         return cls(name=CommandName.STOP, ttl=ttl)
 
     @classmethod
     def go_forward(cls, speed: float = 0.3, *, ttl: float | None = None) -> Command:
+        """GO-FRWD at ``speed`` m/s (above 0, at most the robot's ``max_linear``)
+        until another motion command; the heading is kept (no rotation)."""
         return cls(name=CommandName.GO_FRWD, speed=speed, ttl=ttl)
 
     @classmethod
     def go_backward(cls, speed: float = 0.3, *, ttl: float | None = None) -> Command:
+        """GO-BKWD at ``speed`` m/s (above 0), straight back, until superseded."""
         return cls(name=CommandName.GO_BKWD, speed=speed, ttl=ttl)
 
     @classmethod
     def turn_left(cls, angle: float = 15.0, *, ttl: float | None = None) -> Command:
+        """TURN-LEFT by ``angle`` degrees (counter-clockwise), in place: the robot
+        stops translating, rotates, then resumes its previous translation (the
+        linear speed of the last GO-* or VELOCITY; a VELOCITY's rotation is not
+        resumed).  Between the robot's smallest and largest turn."""
         return cls(name=CommandName.TURN_LEFT, angle=angle, ttl=ttl)
 
     @classmethod
     def turn_right(cls, angle: float = 15.0, *, ttl: float | None = None) -> Command:
+        """TURN-RIGHT by ``angle`` degrees (clockwise); otherwise as :meth:`turn_left`."""
         return cls(name=CommandName.TURN_RIGHT, angle=angle, ttl=ttl)
 
     @classmethod
     def velocity(cls, linear: float, angular: float, *, ttl: float | None = None) -> Command:
+        """VELOCITY: drive at ``linear`` m/s (negative: backwards) and ``angular``
+        rad/s (positive: counter-clockwise) until superseded, each within the
+        robot's limits; a TURN while it runs keeps only its linear speed."""
         return cls(name=CommandName.VELOCITY, linear=linear, angular=angular, ttl=ttl)
 
     @property

@@ -29,8 +29,9 @@ class FrontStop(Behaviour):
     """Commands STOP while something is within ``distance`` m straight ahead.
 
     Reads the two sonars that look ahead (``ranges[0]``, +7.5 degrees, and
-    ``ranges[-1]``, -7.5 degrees; a range is measured from the ring, 0.2 m out
-    from the centre), once per sonar scan.  Succeeds once it has stopped the robot.
+    ``ranges[-1]``, -7.5 degrees; a range is measured from the sonar ring, 0.25 m
+    out from the robot's centre), once a sensing cycle (one sonar scan, every
+    0.3 s).  Succeeds once it has stopped the robot.
     """
 
     def __init__(self, distance: float = 0.5, name: str = "Front Stop", priority: int = 2) -> None:
@@ -44,12 +45,11 @@ class FrontStop(Behaviour):
     def on_attach(self) -> None:
         """Called by ``hub.attach``, before the first frame: start afresh."""
         self.status = Status.RUNNING
-        self._last_scan: float | None = None
 
     def react(self, frame: Frame) -> Command | None:
-        if frame.sonar is None or frame.sonar.time == self._last_scan:
-            return None  # no scan (a failed read), or the same scan as last frame
-        self._last_scan = frame.sonar.time
+        """Called once a sensing cycle with its frame; ``None``: nothing to say."""
+        if frame.sonar is None:
+            return None  # the sonar read failed (frame.errors says why)
         ahead = min(frame.sonar.ranges[0], frame.sonar.ranges[-1])
         if ahead < self.distance:
             self.status = Status.SUCCEEDED
