@@ -8,7 +8,7 @@ and a figure.  The same client from the command line or a run file::
 
     python -m examples.front_stop
     python -m examples.experiment1 \\
-        --client commanding_sensors.examples.front_stop:FrontStop:2 distance=0.8
+        --client commanding_sensors.examples.front_stop:FrontStop:5 distance=0.3
     python -m commanding_sensors run examples/runs/front_stop.toml
 """
 
