@@ -34,6 +34,7 @@ from commanding_sensors.serial.driver import LinkState, SerialRobot
 from commanding_sensors.serial.emulator import Emulator, serve
 from commanding_sensors.serial.link import PseudoTerminal, open_link
 from commanding_sensors.serial.messages import (
+    VERSION,
     Ack,
     Execute,
     Hello,
@@ -96,7 +97,7 @@ async def test_every_request_round_trips() -> None:
         Command.velocity(-0.2, 0.5),
     ]
     async with serve(robot) as served, SerialRobot(served.path, **FAST) as driver:
-        assert driver.welcome == Welcome(2, 24, 8, 8)
+        assert driver.welcome == Welcome(VERSION, 24, 8, 8)
         for command in commands:
             await driver.execute(command)
         assert robot.executed == commands

@@ -88,6 +88,9 @@ class Emulator:
     ``HELLO`` with the last session's id (its driver coming back after an outage)
     is not a new one: the robot stays where it is, and the commands it remembers
     are still recognised (:class:`~.session.Deduplicator`).
+
+    ``world``: the name and digest of the world the robot is in, announced in
+    every ``WELCOME`` so that a driver can refuse to run against the wrong one.
     """
 
     def __init__(
@@ -98,8 +101,10 @@ class Emulator:
         bumpers: int = BUMPER_COUNT,
         codec: Codec | None = None,
         on_session: OnSession | None = None,
+        world: tuple[str, bytes] | None = None,
     ) -> None:
         self.robot = robot
+        self.world = world
         self.on_session = on_session
         self.watchdog = watchdog
         self.bumpers = bumpers
@@ -226,7 +231,8 @@ class Emulator:
                     await self.on_session()
                 if version != VERSION:
                     log.warning("emulator: driver speaks version %d, this is %d", version, VERSION)
-                return Welcome(VERSION, SONAR_COUNT, INFRARED_COUNT, self.bumpers)
+                name, digest = self.world or ("", b"")
+                return Welcome(VERSION, SONAR_COUNT, INFRARED_COUNT, self.bumpers, name, digest)
             case Ping():
                 return Ack()
             case Execute(command):
@@ -297,15 +303,16 @@ async def serve(
     baudrate: int = 9600,
     watchdog: float | None = 2.0,
     on_session: OnSession | None = None,
+    world: tuple[str, bytes] | None = None,
 ) -> AsyncIterator[Served]:
     """Serve ``robot`` on ``port``: a pyserial URL, an existing
     :class:`PseudoTerminal` (left open on exit, so a new emulator can take over the
     same "cable"), or ``None`` for a new pseudo-terminal (closed on exit).
-    ``on_session``: see :class:`Emulator`.
+    ``on_session`` and ``world``: see :class:`Emulator`.
     Leaving the block stops the robot and ends the emulator's tasks."""
     own = port is None
     where = PseudoTerminal() if port is None else port
-    emulator = Emulator(robot, watchdog=watchdog, on_session=on_session)
+    emulator = Emulator(robot, watchdog=watchdog, on_session=on_session, world=world)
     lost = asyncio.Event()
 
     def on_lost(exc: Exception | None) -> None:

@@ -36,9 +36,13 @@ from ..commands import Command, CommandName
 from ..errors import CommandingSensorsError
 from ..robot import Motion, Pose, RobotLimits
 
-VERSION = 2
+VERSION = 3
 """The message set's version, exchanged in ``HELLO`` / ``WELCOME`` (2: ``HELLO``
-carries the driver's session id; ``ERROR TOO_OLD``)."""
+carries the driver's session id; ``ERROR TOO_OLD``; 3: ``WELCOME`` may name the
+world an emulator serves, with its digest)."""
+
+WORLD_DIGEST_SIZE = 8
+"""bytes of a world's digest in ``WELCOME``"""
 
 
 class ProtocolError(CommandingSensorsError):
@@ -143,12 +147,17 @@ class Ack:
 
 @dataclass(frozen=True, slots=True)
 class Welcome:
-    """The answer to :class:`Hello`: the robot's version and sensor counts."""
+    """The answer to :class:`Hello`: the robot's version and sensor counts, and
+    for an emulator the name of the world it serves (at most 64 bytes of UTF-8)
+    and its digest (:data:`WORLD_DIGEST_SIZE` bytes); a real robot, in no world
+    file, sends neither (``world`` empty, ``digest`` empty)."""
 
     version: int
     sonars: int
     infrared: int
     bumpers: int
+    world: str = ""
+    digest: bytes = b""
 
 
 @dataclass(frozen=True, slots=True)
@@ -370,8 +379,17 @@ class LabmateMessages:
                 return _READ_TYPE[what], b""
             case Ack():
                 return MessageType.ACK, b""
-            case Welcome(version, sonars, infrared, bumpers):
-                return MessageType.WELCOME, _WELCOME.pack(version, sonars, infrared, bumpers)
+            case Welcome(version, sonars, infrared, bumpers, world, digest):
+                counts = _WELCOME.pack(version, sonars, infrared, bumpers)
+                if not world and not digest:
+                    return MessageType.WELCOME, counts  # no world: version 2's payload
+                name = world.encode("utf-8")
+                if len(name) > 64 or len(digest) != WORLD_DIGEST_SIZE:
+                    raise ProtocolError(
+                        f"WELCOME: a world name of at most 64 bytes ({len(name)}) and a "
+                        f"digest of {WORLD_DIGEST_SIZE} bytes ({len(digest)})"
+                    )
+                return MessageType.WELCOME, counts + bytes([len(name)]) + name + digest
             case Status(age, pose, linear, angular, motion):
                 return MessageType.STATUS, _STATUS.pack(
                     _age_ms(age),
@@ -433,7 +451,16 @@ class LabmateMessages:
                 _expect_empty(payload)
                 return Ack()
             case MessageType.WELCOME:
-                return Welcome(*_WELCOME.unpack(payload))
+                version, sonars, infrared, bumpers = _WELCOME.unpack(payload[: _WELCOME.size])
+                rest = payload[_WELCOME.size :]
+                if not rest:
+                    return Welcome(version, sonars, infrared, bumpers)
+                size = rest[0]
+                if len(rest) != 1 + size + WORLD_DIGEST_SIZE:
+                    raise struct.error(f"WELCOME: {len(payload)} bytes for a {size}-byte name")
+                name = rest[1 : 1 + size].decode("utf-8")
+                digest = bytes(rest[1 + size :])
+                return Welcome(version, sonars, infrared, bumpers, name, digest)
             case MessageType.STATUS:
                 age, x, y, h, lin, ang, motion = _STATUS.unpack(payload)
                 return Status(age / 1e3, _unpose(x, y, h), lin / 1e6, ang / 1e6, _MOTIONS[motion])

@@ -34,6 +34,7 @@ from ..robot import Robot
 from ..serial.emulator import OnSession, back_to_start, serve
 from ..sim import SimulatedRobot, Telemetry, World
 from ..testing import RecordingRobot
+from .runner import world_identity
 
 __all__ = ["ROBOTS", "Serving", "experiment_world", "main", "parse_args"]
 
@@ -71,6 +72,8 @@ class Serving:
     robot: Robot
     on_session: OnSession | None = None
     about: str = ""
+    world: tuple[str, bytes] | None = None
+    """the served world's name and digest, announced at ``HELLO``"""
 
 
 def _simulator(args: argparse.Namespace) -> Serving:
@@ -89,7 +92,7 @@ def _simulator(args: argparse.Namespace) -> Serving:
         f"the simulator in {path} (start x={x:g} m, y={y:g} m, heading "
         f"{math.degrees(heading):g}°; seed {args.seed}; {sessions})"
     )
-    return Serving(robot, on_session, about)
+    return Serving(robot, on_session, about, world_identity(world))
 
 
 def _recording(args: argparse.Namespace) -> Serving:
@@ -176,6 +179,7 @@ async def _main(args: argparse.Namespace, serving: Serving) -> int:
             baudrate=args.baudrate,
             watchdog=args.watchdog or None,
             on_session=serving.on_session,
+            world=serving.world,
         )
         async with server as served:
             print(f"emulator: serving {serving.about}", file=sys.stderr, flush=True)

@@ -18,6 +18,7 @@ import argparse
 import array
 import asyncio
 import contextlib
+import hashlib
 import heapq
 import itertools
 import logging
@@ -43,6 +44,7 @@ from ..errors import CommandingSensorsError
 from ..frames import Reactor
 from ..robot import Pose, Robot, RobotError, RobotState
 from ..sensing import SensorHub
+from ..serial.messages import WORLD_DIGEST_SIZE, Welcome
 from ..server import Decision, Notice, Server, ServerRecord, Subscription
 from ..sim import SimConfig, SimulatedRobot, Telemetry, World, WorldError
 from ..sim.sensors import SonarConfig
@@ -191,6 +193,29 @@ class RunResult:
             if loser_id is None or any(s.client_id == loser_id for s in decision.losers):
                 return True
         return False
+
+
+def world_identity(world: World) -> tuple[str, bytes]:
+    """A world's name and digest (the first 8 bytes of the SHA-256 of its
+    validated contents, so the same walls in another layout of the file match):
+    what the serial emulator announces at ``HELLO`` and a run checks."""
+    digest = hashlib.sha256(world.spec.model_dump_json().encode("utf-8")).digest()
+    return world.spec.name, digest[:WORLD_DIGEST_SIZE]
+
+
+def check_served_world(welcome: Welcome | None, world: World, robot: str) -> None:
+    """Refuse (:class:`RobotError`) to run in ``world`` on a serial robot whose
+    ``WELCOME`` announced another world; a robot that announces none (a real one)
+    is taken as it is."""
+    if welcome is None or not welcome.digest:
+        return
+    name, digest = world_identity(world)
+    if welcome.digest != digest:
+        raise RobotError(
+            f"{robot} serves the world {welcome.world!r} ({welcome.digest.hex()}), not this "
+            f"run's {name!r} ({digest.hex()}): start the emulator with this run's world "
+            "(--experiment NAME or --world FILE)"
+        )
 
 
 def jittered(start: Pose, seed: int, jitter: tuple[float, float]) -> Pose:
@@ -493,6 +518,7 @@ async def run(
                 await stack.enter_async_context(sim)
             else:
                 await stack.enter_async_context(low_level)
+                check_served_world(getattr(low_level, "welcome", None), world, robot)
             # Entered before the server, so it ends after it: the collector's stream
             # closes when the server stops.
             tasks = await stack.enter_async_context(asyncio.TaskGroup())
