@@ -303,3 +303,39 @@ def test_the_examples_run_from_any_folder(tmp_path: Path) -> None:
     assert done.returncode == 1, done.stderr  # 5 s: not through a door yet
     assert (tmp_path / "out" / "experiment3-seed1.jsonl").is_file()
 
+
+
+def test_replay_overlays_two_runs(
+    written: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("matplotlib")
+    other = tmp_path / "other.jsonl"
+    run_sync(EXPERIMENT, seed=2, duration=3.0, trace=other)
+    both = tmp_path / "both.png"
+    assert cli(["replay", str(written), str(other), "--plot", str(both)]) == 0
+    assert f"figure: {both}" in capsys.readouterr().out and both.is_file()
+
+
+def test_the_figure_shows_who_had_control_in_distinct_colours(written: Path) -> None:
+    pytest.importorskip("matplotlib")
+    from matplotlib.colors import to_rgb
+
+    from commanding_sensors.tooling.figures import CLIENT_COLOURS, control_spans, draw_trace
+
+    trace = read_trace(written)
+    spans = control_spans(trace)
+    assert {name for name, _, _ in spans} == {"Collision Avoidance", "Simple Navigation"}
+    assert all(end >= start for _, start, end in spans)
+    figure = draw_trace(trace)
+    strip = figure.axes[1]
+    assert [t.get_text() for t in strip.get_yticklabels()] == [
+        "Collision Avoidance",
+        "Simple Navigation",
+    ]
+    rgb = [to_rgb(c) for c in CLIENT_COLOURS[:4]]  # an experiment has three clients
+    closest = min(
+        sum((a - b) ** 2 for a, b in zip(x, y, strict=True)) ** 0.5
+        for i, x in enumerate(rgb)
+        for y in rgb[i + 1 :]
+    )
+    assert closest > 0.45  # clients 1 and 3 were red and brown, 0.37 apart

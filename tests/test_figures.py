@@ -92,10 +92,11 @@ def test_the_axes_are_the_walls_with_a_margin_and_the_figure_follows_the_world(
     echoes = figures.echo_points(hallway_run.trace)
     assert echoes[:, 0].max() > HALLWAY[0][1] + 1.0 or echoes[:, 1].max() > HALLWAY[1][1] + 1.0
     # The hallway (31 x 3.4 m with the margins) gets a wide figure, still tall
-    # enough to read; the room a figure about as high as wide.
+    # enough to read (its legend below the map, the control timeline under it);
+    # the room a figure about as high as wide.
     hall_w, hall_h = (v * figures.DPI for v in hall.get_size_inches())
     room_w, room_h = (v * figures.DPI for v in room.get_size_inches())
-    assert hall_w > 5 * hall_h and hall_h >= figures.AXES_HEIGHT_RANGE[0] * figures.DPI
+    assert hall_w > 3 * hall_h and hall_h >= figures.AXES_HEIGHT_RANGE[0] * figures.DPI
     assert 1.0 < room_w / room_h < 2.5
 
 
@@ -103,7 +104,7 @@ def test_the_png_has_the_figure_s_size(hallway_run: RunResult, tmp_path: Path) -
     path = figures.plot_trace(hallway_run.trace, tmp_path / "hallway.png")
     image = matplotlib.image.imread(path)
     height, width = image.shape[:2]
-    assert width > 5 * height and height >= figures.AXES_HEIGHT_RANGE[0] * figures.DPI
+    assert width > 3 * height and height >= figures.AXES_HEIGHT_RANGE[0] * figures.DPI
     assert image[..., :3].std() > 0.05  # walls, paths and echoes, not a blank canvas
 
 

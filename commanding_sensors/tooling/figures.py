@@ -2,7 +2,10 @@
 
 The world's walls, the robot's true path and its odometry path (put in the world
 frame from the start pose), the sonar echo points along the way, the start, the end
-of the path and the goal, and a mark where each client took control.
+of the path and the goal, a mark where each client took control, and under the map
+a timeline of who had control for how long (:func:`draw_control_strip`).
+:func:`plot_overlay` draws several runs' paths over one world (the simulated
+against the serial run, as the paper compares its simulated and real paths).
 
 Every figure gives a client the same colour: client 1's is always
 ``CLIENT_COLOURS[0]``, client 2's ``CLIENT_COLOURS[1]`` and so on, whatever the
@@ -34,8 +37,12 @@ __all__ = [
     "CLIENT_COLOURS",
     "FiguresUnavailable",
     "client_colour",
+    "control_spans",
+    "draw_control_strip",
+    "draw_overlay",
     "draw_trace",
     "echo_points",
+    "plot_overlay",
     "plot_trace",
     "world_frame_odometry",
 ]
@@ -44,20 +51,23 @@ HOW_TO_GET_FIGURES = 'figures need matplotlib: pip install -e ".[plot]"'
 MARGIN = 0.5  # m around the walls and paths
 CLIENT_COLOURS = (
     "tab:red",
+    "tab:green",
     "tab:purple",
-    "tab:brown",
+    "tab:cyan",
     "tab:pink",
     "tab:olive",
-    "tab:cyan",
-    "tab:green",
+    "tab:brown",
     "darkgoldenrod",
 )
+"""Far apart in hue, and apart from the paths' blue and orange (no two reds)."""
 UNKNOWN_CLIENT_COLOUR = "tab:gray"
 DPI = 100
 AXES_WIDTH = 8.0  # in, for a world about as wide as high
 AXES_HEIGHT_RANGE = (2.2, 7.0)  # in: the least, so a hallway stays readable; the most
 AXES_WIDTH_MAX = 18.0  # in: a longer world gets a little thinner than the least height
 LEGEND_WIDTH = 3.2  # in
+STRIP = 0.8  # in: the control timeline under the map
+WIDE = 4.0  # axes wider than this many times their height put the legend below
 
 
 class FiguresUnavailable(CommandingSensorsError, RuntimeError):
@@ -170,7 +180,15 @@ def draw_trace(trace: Trace, title: str | None = None) -> Any:
     odo = world_frame_odometry(trace, world) if truth else np.empty((0, 2))
     (x0, x1), (y0, y1) = _limits(world, [xyh, odo])
     ax_w, ax_h = _axes_size(x1 - x0, y1 - y0)
-    fig, ax = plt.subplots(figsize=(ax_w + LEGEND_WIDTH, ax_h + 1.2), dpi=DPI, layout="constrained")
+    wide = ax_w / ax_h > WIDE  # a long hallway: the legend goes below, not beside
+    fig, (ax, strip) = plt.subplots(
+        2,
+        1,
+        figsize=(ax_w + (0 if wide else LEGEND_WIDTH), ax_h + 1.2 + STRIP + (1.0 if wide else 0)),
+        height_ratios=(ax_h, STRIP),
+        dpi=DPI,
+        layout="constrained",
+    )
     seg = world.segments
     for (ax_, ay_), (bx, by) in zip(seg.a, seg.b, strict=True):
         ax.plot([ax_, bx], [ay_, by], color="black", linewidth=2, solid_capstyle="round")
@@ -262,7 +280,11 @@ def draw_trace(trace: Trace, title: str | None = None) -> Any:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title or f"{header.experiment} (seed {header.seed}, {header.robot})")
-    fig.legend(loc="outside right upper", fontsize=8)
+    draw_control_strip(strip, trace)
+    if wide:
+        fig.legend(loc="outside lower center", fontsize=9, ncols=4)
+    else:
+        fig.legend(loc="outside right upper", fontsize=8)
     return fig
 
 
@@ -272,6 +294,101 @@ def plot_trace(trace: Trace, path: str | Path, title: str | None = None) -> Path
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path)
+    finally:
+        _pyplot().close(fig)
+    return path
+
+
+def control_spans(trace: Trace) -> list[tuple[str, float, float]]:
+    """``(client, start, end)`` of each stretch a client had control, from the
+    ``control`` notices to the next ``control``, ``idle`` or ``stop`` (or the end)."""
+    spans: list[tuple[str, float, float]] = []
+    current: tuple[str, float] | None = None
+    last = trace.records[-1] if trace.records else None
+    end = trace.end.time if trace.end is not None else getattr(last, "time", 0.0)
+    for notice in trace.of_kind("notice"):
+        if notice.event not in ("control", "idle", "stop"):
+            continue
+        if current is not None:
+            spans.append((current[0], current[1], notice.time))
+        current = (notice.client, notice.time) if notice.event == "control" else None
+    if current is not None:
+        spans.append((current[0], current[1], max(end, current[1])))
+    return spans
+
+
+def draw_control_strip(ax: Any, trace: Trace) -> None:
+    """Who had control, when: one bar per client (in the roster's order), coloured
+    as the client is everywhere, against the run's time."""
+    roster = [(c.name, c.id) for c in trace.header.clients]
+    names = [name for name, _ in roster]
+    ids = dict(roster)
+    spans = control_spans(trace)
+    for name in dict.fromkeys(n for n, _, _ in spans):
+        if name not in ids:
+            names.append(name)
+    zero = spans[0][1] if spans else 0.0
+    for row, name in enumerate(names):
+        bars = [(start - zero, end - start) for who, start, end in spans if who == name]
+        ax.broken_barh(bars, (row - 0.4, 0.8), color=client_colour(ids.get(name)))
+    ax.set_yticks(range(len(names)), names, fontsize=8)
+    ax.set_ylim(-0.6, len(names) - 0.4)
+    ax.invert_yaxis()
+    ax.set_xlabel("robot time (s) from the first control")
+    ax.set_title("in control", fontsize=9, loc="left")
+
+
+OVERLAY_STYLES = (("tab:blue", "-"), ("tab:orange", "--"), ("tab:green", ":"), ("tab:red", "-."))
+
+
+def draw_overlay(traces: list[Trace], labels: list[str], title: str | None = None) -> Any:
+    """One figure of several runs over the first one's world: each run's path (the
+    truth where known, else the odometry in the world frame) in its own colour and
+    line style, its end marked."""
+    plt = _pyplot()
+    header = traces[0].header
+    if header.world is None:
+        raise ValueError("the first trace has no world to draw")
+    world = World(header.world)
+    paths = [_true_poses(trace)[1] for trace in traces]
+    (x0, x1), (y0, y1) = _limits(world, paths)
+    ax_w, ax_h = _axes_size(x1 - x0, y1 - y0)
+    wide = ax_w / ax_h > WIDE
+    fig, ax = plt.subplots(
+        figsize=(ax_w + (0 if wide else LEGEND_WIDTH), ax_h + 1.2 + (0.8 if wide else 0)),
+        dpi=DPI,
+        layout="constrained",
+    )
+    seg = world.segments
+    for (ax_, ay_), (bx, by) in zip(seg.a, seg.b, strict=True):
+        ax.plot([ax_, bx], [ay_, by], color="black", linewidth=2, solid_capstyle="round")
+    for number, (trace, path, label) in enumerate(zip(traces, paths, labels, strict=True)):
+        colour, style = OVERLAY_STYLES[number % len(OVERLAY_STYLES)]
+        kind = "true path" if trace.of_kind("pose") else "odometry"
+        if len(path):
+            ax.plot(path[:, 0], path[:, 1], color=colour, linestyle=style, linewidth=1.8,
+                    label=f"{label}: {kind} ({trace.header.robot})")  # fmt: skip
+            ax.scatter([path[-1, 0]], [path[-1, 1]], color=colour, edgecolor="black", zorder=6)
+    ax.scatter([world.start.x], [world.start.y], marker="s", s=70, color="green", label="start")
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or f"{header.experiment}: {len(traces)} runs")
+    if wide:
+        fig.legend(loc="outside lower center", fontsize=9, ncols=3)
+    else:
+        fig.legend(loc="outside right upper", fontsize=8)
+    return fig
+
+
+def plot_overlay(traces: list[Trace], labels: list[str], path: str | Path) -> Path:
+    """:func:`draw_overlay` saved at ``path``; returns the path."""
+    fig = draw_overlay(traces, labels)
+    path = Path(path)
+    try:
         fig.savefig(path)
     finally:
         _pyplot().close(fig)
