@@ -295,6 +295,7 @@ class _Shift(NamedTuple):
     side: str  # "left" or "right": the side that was close
     back: CommandName  # the turn that ends it
     since: float
+    angle: float = 0.0  # degrees turned away since it began (its Table 1 turns too)
 
 
 class CollisionAvoidance(Behaviour):
@@ -368,7 +369,6 @@ class CollisionAvoidance(Behaviour):
             centring = self._centre(distances, motion, frame.time)
             if centring is not None:
                 return centring
-        self._shift = None  # an obstacle ahead: the table takes over
         return self._table_1(distances, motion, blocked, frame.time)
 
     def _contact_recovery(
@@ -404,7 +404,9 @@ class CollisionAvoidance(Behaviour):
         if part is None:
             return None
         self._shift = None
-        return self._turn(shift.back, self.config.shift_angle * part)
+        if shift.angle <= 0:
+            return None  # the table turned it back already
+        return self._turn(shift.back, shift.angle * part)
 
     def _centre(self, distances: Distances, motion: Motion, now: float) -> Command | None:
         """In a narrow passage (moving forward, both sides close, the way ahead
@@ -428,12 +430,23 @@ class CollisionAvoidance(Behaviour):
         left, right, frwd, bkwd = distances.labels
         prefer = self.prefer(distances) if left == right else None
         name = self.table.decide(left, right, frwd, bkwd, motion.value, prefer)
+        shift = self._shift
         if name is None:
             return None
         self.fired += 1
         if not blocked and left != right and name in _OPPOSITE:
-            self._shift = _Shift("left" if left == "c" else "right", _OPPOSITE[name], now)
-            return self._turn(name, self.config.shift_angle)
+            angle = self.config.shift_angle
+            self._shift = _Shift("left" if left == "c" else "right", _OPPOSITE[name], now, angle)
+            return self._turn(name, angle)
+        if shift is not None and name in _OPPOSITE:
+            # An obstacle ahead during a shift: the table turns, and the shift's turn
+            # back will take this turn back too (near a cross wall the side sonars see
+            # it at a slant: shifts and a table turn must not add up to a heading
+            # that aims the robot at a doorway's post).
+            sign = -1.0 if name is shift.back else 1.0
+            self._shift = shift._replace(angle=shift.angle + sign * self.config.turn_angle)
+        elif shift is not None:
+            self._shift = None  # stopping or backing: the shift is over
         return self._command(name, self.config.speed)
 
     def _turn(self, name: CommandName, angle: float) -> Command:
