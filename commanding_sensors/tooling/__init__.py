@@ -1,5 +1,5 @@
 """The experiment tooling, above the library core: running an experiment
-(:mod:`.runner`), its trace (:mod:`.trace`) and replay (:mod:`.replay`), its figure
+(:mod:`.runner`) or a run file (:mod:`.runfile`), its trace (:mod:`.trace`) and replay (:mod:`.replay`), its figure
 (:mod:`.figures`) and live window (:mod:`.live`), and the serial emulator's command
 line (:mod:`.emulator`).
 

@@ -33,6 +33,9 @@ judge the run when the world is its own (else they are skipped, and the summary
 says so), its ``finished`` may end it early, and its clients are used when the
 file lists none.
 
+``python -m commanding_sensors run NAME`` runs the shipped run file ``NAME``
+(``experiment1`` to ``experiment3``, ``front_stop``) from any folder.
+
 Every error names the file, the entry and the field (``run.toml: entry
 clients[1], field clients[1].priority: ...``) and the run does not start.
 """
@@ -80,6 +83,8 @@ __all__ = [
 
 EXPERIMENTS = "commanding_sensors.examples"
 """Where the shipped experiments live (``experiment = "experiment1"``)."""
+SHIPPED = Path(__file__).resolve().parent.parent / "examples" / "runs"
+"""The shipped run files: ``run experiment1`` runs ``SHIPPED/experiment1.toml``."""
 
 
 class RunFileError(CommandingSensorsError, ValueError):
@@ -335,10 +340,15 @@ def plan(
 def main(argv: Sequence[str] | None = None, prog: str = "python -m commanding_sensors run") -> int:
     """``run RUN.toml [options]``: the options given override the file's."""
     parser = Parser(prog=prog, description="Run what a run file declares.")
-    parser.add_argument("runfile", type=Path, help="a run file (TOML)")
+    parser.add_argument(
+        "runfile", type=Path, help="a run file (TOML), or the name of a shipped one (experiment1)"
+    )
     add_run_options(parser, None)
     args = parser.parse_args(argv)
     path: Path = args.runfile
+    shipped = SHIPPED / f"{path}.toml"
+    if not path.exists() and path.name == str(path) and not path.suffix and shipped.is_file():
+        path = shipped
     try:
         spec = load_run_file(path)
         experiment, world, extra = plan(path, spec)
