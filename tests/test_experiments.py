@@ -37,6 +37,15 @@ def test_experiment1_travels_the_hallway_near_its_centre(seed: int) -> None:
     )
 
 
+@pytest.mark.parametrize("seed", [12, 148])
+def test_experiment1_passes_the_doorway_where_shifts_once_added_up(seed: int) -> None:
+    """Seeds 12 and 148 once touched the doorway's post at x = 24: near the cross
+    wall the side sonars see it at a slant, and shifts away from it with a Table 1
+    turn between them added up to a 40 degree heading (issue 14)."""
+    result = run_sync(experiment1.EXPERIMENT, seed=seed)
+    assert result.failures == []
+
+
 @pytest.mark.parametrize("seed", SEEDS)
 def test_experiment2_reaches_the_goal_behind_the_wall(seed: int) -> None:
     result = run_sync(experiment2.EXPERIMENT, seed=seed)

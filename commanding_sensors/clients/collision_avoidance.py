@@ -295,7 +295,7 @@ class _Shift(NamedTuple):
     side: str  # "left" or "right": the side that was close
     back: CommandName  # the turn that ends it
     since: float
-    angle: float = 0.0  # degrees turned away since it began (its Table 1 turns too)
+    extra: float = 0.0  # degrees Table 1 turned the same way during it (taken back too)
 
 
 class CollisionAvoidance(Behaviour):
@@ -404,9 +404,8 @@ class CollisionAvoidance(Behaviour):
         if part is None:
             return None
         self._shift = None
-        if shift.angle <= 0:
-            return None  # the table turned it back already
-        return self._turn(shift.back, shift.angle * part)
+        cleared = trigger == "f" and other == "f"  # only then is the table's turn undone
+        return self._turn(shift.back, (self.config.shift_angle + cleared * shift.extra) * part)
 
     def _centre(self, distances: Distances, motion: Motion, now: float) -> Command | None:
         """In a narrow passage (moving forward, both sides close, the way ahead
@@ -435,18 +434,16 @@ class CollisionAvoidance(Behaviour):
             return None
         self.fired += 1
         if not blocked and left != right and name in _OPPOSITE:
-            angle = self.config.shift_angle
-            self._shift = _Shift("left" if left == "c" else "right", _OPPOSITE[name], now, angle)
-            return self._turn(name, angle)
-        if shift is not None and name in _OPPOSITE:
-            # An obstacle ahead during a shift: the table turns, and the shift's turn
-            # back will take this turn back too (near a cross wall the side sonars see
-            # it at a slant: shifts and a table turn must not add up to a heading
-            # that aims the robot at a doorway's post).
-            sign = -1.0 if name is shift.back else 1.0
-            self._shift = shift._replace(angle=shift.angle + sign * self.config.turn_angle)
-        elif shift is not None:
-            self._shift = None  # stopping or backing: the shift is over
+            self._shift = _Shift("left" if left == "c" else "right", _OPPOSITE[name], now)
+            return self._turn(name, self.config.shift_angle)
+        if shift is not None and name in _OPPOSITE and name is not shift.back:
+            # An obstacle ahead during a shift, and the table turns the same way: once
+            # the side clears, the shift's turn back takes this turn back too (near a
+            # cross wall the side sonars see it at a slant; shifts and a table turn
+            # must not add up to a heading that aims the robot at a doorway's post).
+            self._shift = shift._replace(extra=shift.extra + self.config.turn_angle)
+        else:
+            self._shift = None  # any other obstacle ahead: the table takes over
         return self._command(name, self.config.speed)
 
     def _turn(self, name: CommandName, angle: float) -> Command:
