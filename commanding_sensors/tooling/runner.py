@@ -2,14 +2,19 @@
 
 An :class:`Experiment` says what to run (its world file, the clients it attaches
 to the sensing task, how long, and what success means); :func:`run` runs it on the
-simulator or on a serial robot and returns a :class:`RunResult` with the trace in
-memory; :func:`main` is the command line every ``examples.experimentN`` shares::
+simulator or on a serial robot and returns a :class:`RunResult` (with a trace path,
+the trace is written as the run goes and the result keeps only what its judgement
+needs); :func:`main` is the command line every ``examples.experimentN`` shares::
 
     python -m examples.experiment1 [--seed N] [--realtime] [--duration S]
-        [--robot sim | serial:PORT[@BAUD]] [--plot PATH] [--trace PATH] [--quiet]
+        [--robot sim | serial:PORT[@BAUD]] [--world FILE]
+        [--client MODULE:CLASS[:PRIORITY] [KEY=VALUE ...]] ...
+        [--plot PATH] [--trace PATH] [--out DIR] [--quiet] [--no-noise]
 
-It prints the client roster, one line per verdict in the paper's style
-(``Accepted TURN-LEFT from 1``), then a summary.  Copy an example to make your own.
+Every option, and every output path, is checked before the run: a bad one is one
+line and exit status 2.  It prints the client roster, one line per verdict in the
+paper's style (``Accepted TURN-LEFT from 1``), then a summary.  Copy an example to
+make your own.
 """
 
 from __future__ import annotations
@@ -65,7 +70,19 @@ from .trace import (
     read_trace,
 )
 
-__all__ = ["Experiment", "RunResult", "main", "run", "run_sync"]
+__all__ = [
+    "Experiment",
+    "OutputError",
+    "RunError",
+    "RunResult",
+    "TraceStream",
+    "execute",
+    "main",
+    "plan_outputs",
+    "run",
+    "run_sync",
+    "world_identity",
+]
 
 logger = logging.getLogger("commanding_sensors.tooling.runner")
 
