@@ -61,3 +61,14 @@ def test_a_run_against_another_world_refuses_to_start() -> None:
 
 def test_a_run_in_the_served_world_starts() -> None:
     _over_serial(HALLWAY, HALLWAY)
+
+
+def test_a_port_that_does_not_exist_fails_at_once() -> None:
+    from commanding_sensors import SerialRobot
+
+    async def go() -> None:
+        async with SerialRobot("/nonexistent/port", connect_timeout=60.0):
+            pass
+
+    with pytest.raises(RobotError, match="no such port"):
+        clock.run(go(), realtime=True)  # not after the 60 s of connect_timeout

@@ -28,6 +28,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import random
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -489,6 +490,10 @@ class SerialRobot:
     # ---- lifetime -----------------------------------------------------------------
 
     async def __aenter__(self) -> Self:
+        device = "://" not in self.url and self.url.startswith(("/", "."))
+        if device and not await asyncio.to_thread(os.path.exists, self.url):
+            # a device path that is not there fails at once, not after connect_timeout
+            raise RobotError(f"serial {self.url}: no such port")
         self._keeper = asyncio.get_running_loop().create_task(self._keep_link())
         try:
             async with asyncio.timeout(self.connect_timeout):
