@@ -234,6 +234,12 @@ class AvoidanceConfig(BaseModel):
     """degrees of a centring turn"""
     centre_period: Annotated[float, Field(gt=0)] = 1.5
     """s between two centring turns"""
+    take_back_turns: bool = False
+    """in a corridor: a Table 1 turn made during a shift, the same way as the
+    shift, is taken back with the shift's turn back once the side has cleared.
+    Near a cross wall the side sonars see it at a slant, and two shifts with a
+    table turn between them add up to a heading that aims the robot at a
+    doorway's post (experiment 1, seed 12: 40 degrees)."""
     reset_first: bool = True
 
 
@@ -428,22 +434,22 @@ class CollisionAvoidance(Behaviour):
         begins a shift."""
         left, right, frwd, bkwd = distances.labels
         prefer = self.prefer(distances) if left == right else None
+        shift, keep = self._shift, self.config.take_back_turns
+        if not keep:
+            self._shift = None  # an obstacle ahead: the table takes over
         name = self.table.decide(left, right, frwd, bkwd, motion.value, prefer)
-        shift = self._shift
         if name is None:
             return None
         self.fired += 1
         if not blocked and left != right and name in _OPPOSITE:
             self._shift = _Shift("left" if left == "c" else "right", _OPPOSITE[name], now)
             return self._turn(name, self.config.shift_angle)
-        if shift is not None and name in _OPPOSITE and name is not shift.back:
-            # An obstacle ahead during a shift, and the table turns the same way: once
-            # the side clears, the shift's turn back takes this turn back too (near a
-            # cross wall the side sonars see it at a slant; shifts and a table turn
-            # must not add up to a heading that aims the robot at a doorway's post).
-            self._shift = shift._replace(extra=shift.extra + self.config.turn_angle)
-        else:
-            self._shift = None  # any other obstacle ahead: the table takes over
+        if keep and shift is not None:
+            if name in _OPPOSITE and name is not shift.back:
+                # the table turns the same way as the shift: taken back with it
+                self._shift = shift._replace(extra=shift.extra + self.config.turn_angle)
+            else:
+                self._shift = None  # any other obstacle ahead: the table takes over
         return self._command(name, self.config.speed)
 
     def _turn(self, name: CommandName, angle: float) -> Command:

@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from commanding_sensors.clients import CollisionAvoidance, Navigator
+from commanding_sensors.clients import AvoidanceConfig, CollisionAvoidance, Navigator
 from commanding_sensors.frames import Reactor
 from commanding_sensors.robot import Pose
 from commanding_sensors.sensors import ReactionConfig
@@ -60,10 +60,16 @@ def check(result: RunResult) -> list[str]:
 
 
 def corridor_avoidance(width: float = WIDTH, priority: int = 1) -> CollisionAvoidance:
-    """Collision avoidance with side thresholds that keep the robot centred in a
-    corridor ``width`` m wide (``ReactionConfig.for_corridor``): the run files'
-    way to ask for it (``client = "...experiment1:corridor_avoidance"``)."""
-    return CollisionAvoidance(sensors=ReactionConfig.for_corridor(width), priority=priority)
+    """Collision avoidance for a corridor ``width`` m wide: side thresholds that
+    keep the robot centred (``ReactionConfig.for_corridor``), and a table turn
+    during a shift taken back with it (``AvoidanceConfig.take_back_turns``, for
+    the doorway in a cross wall).  The run files' way to ask for it
+    (``client = "...experiment1:corridor_avoidance"``)."""
+    return CollisionAvoidance(
+        sensors=ReactionConfig.for_corridor(width),
+        config=AvoidanceConfig(take_back_turns=True),
+        priority=priority,
+    )
 
 
 def clients(world: World) -> list[Reactor]:

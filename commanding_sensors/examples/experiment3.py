@@ -15,12 +15,13 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from commanding_sensors.clients import CollisionAvoidance, DoorFinder, Navigator
+from commanding_sensors.clients import DoorFinder, Navigator
 from commanding_sensors.frames import Reactor, Status, status_of
 from commanding_sensors.robot import Pose
-from commanding_sensors.sensors import ReactionConfig
 from commanding_sensors.sim import World
 from commanding_sensors.tooling.runner import Experiment, RunResult, main
+
+from .experiment1 import corridor_avoidance
 
 WORLD = Path(__file__).parent / "worlds" / "two_doors.toml"
 WIDTH = 2.4  # m: the hallway's width, between y = 0 and y = 2.4
@@ -28,11 +29,7 @@ INSIDE = 0.4  # m: how far past the hallway's wall counts as through the door
 
 
 def clients(world: World) -> list[Reactor]:
-    return [
-        CollisionAvoidance(sensors=ReactionConfig.for_corridor(WIDTH)),
-        DoorFinder(),
-        Navigator(),
-    ]
+    return [corridor_avoidance(WIDTH), DoorFinder(), Navigator()]
 
 
 def finished(pose: Pose, reactors: Sequence[Reactor]) -> bool:
