@@ -275,7 +275,7 @@ async def test_a_lost_port_is_reopened_with_backoff(tmp_path: Path) -> None:
 
 @real_time
 async def test_no_port_no_link(tmp_path: Path) -> None:
-    with pytest.raises(RobotError, match="no link"):
+    with pytest.raises(RobotError, match="no such port"):  # at once (issue 14)
         async with SerialRobot(str(tmp_path / "nothing"), connect_timeout=0.3):
             pass
 
