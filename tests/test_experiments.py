@@ -46,6 +46,14 @@ def test_experiment1_passes_the_doorway_where_shifts_once_added_up(seed: int) ->
     assert result.failures == []
 
 
+@pytest.mark.parametrize("seed", [96, 139])
+def test_experiment2_does_not_turn_back_into_a_converging_wall(seed: int) -> None:
+    """Seeds 96 and 139 once hit the room's wall: a shift that ran out of time
+    with its side still close turned the robot back into it (issue 14)."""
+    result = run_sync(experiment2.EXPERIMENT, seed=seed)
+    assert result.failures == []
+
+
 @pytest.mark.parametrize("seed", SEEDS)
 def test_experiment2_reaches_the_goal_behind_the_wall(seed: int) -> None:
     result = run_sync(experiment2.EXPERIMENT, seed=seed)

@@ -402,7 +402,10 @@ class CollisionAvoidance(Behaviour):
 
     def _shift_step(self, left: str, right: str, now: float) -> Command | None:
         """A shift under way (a turn away from a close side with the way ahead
-        clear): nothing until it ends, then the turn back."""
+        clear): nothing until it ends, then the turn back (:func:`shift_return`),
+        except after ``max_shift`` with that side still close: turning back would
+        aim the robot at what it is shifting away from (a converging wall), so the
+        shift ends where it is."""
         shift = self._shift
         assert shift is not None
         trigger, other = (left, right) if shift.side == "left" else (right, left)
@@ -410,6 +413,8 @@ class CollisionAvoidance(Behaviour):
         if part is None:
             return None
         self._shift = None
+        if trigger == "c" and other == "f":
+            return None  # too long, and that side still close: do not turn back into it
         cleared = trigger == "f" and other == "f"  # only then is the table's turn undone
         return self._turn(shift.back, (self.config.shift_angle + cleared * shift.extra) * part)
 
