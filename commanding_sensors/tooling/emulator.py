@@ -199,8 +199,11 @@ def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr)
     try:
         serving = ROBOTS[args.robot](args)
-    except (OSError, ValueError, RecursionError) as error:  # WorldError is a ValueError
+    except (OSError, ValueError) as error:  # WorldError is a ValueError
         print(f"error: {_one_line(error)}", file=sys.stderr)
+        sys.exit(2)
+    except RecursionError:
+        print(f"error: {args.world}: not valid TOML: nested too deeply", file=sys.stderr)
         sys.exit(2)
     status = asyncio.run(_main(args, serving))
     if status:
