@@ -240,6 +240,12 @@ class AvoidanceConfig(BaseModel):
     """degrees of a centring turn"""
     centre_period: Annotated[float, Field(gt=0)] = 1.5
     """s between two centring turns"""
+    take_back_turns: bool = False
+    """in a corridor: a Table 1 turn made during a shift, the same way as the
+    shift, is taken back with the shift's turn back once the side has cleared.
+    Near a cross wall the side sonars see it at a slant, and two shifts with a
+    table turn between them add up to a heading that aims the robot at a
+    doorway's post (experiment 1, seed 12: 40 degrees)."""
     reset_first: bool = True
 
 
@@ -331,6 +337,7 @@ class _Shift(NamedTuple):
     side: str  # "left" or "right": the side that was close
     back: CommandName  # the turn that ends it
     since: float
+    extra: float = 0.0  # degrees Table 1 turned the same way during it (taken back too)
 
 
 class CollisionAvoidance(Behaviour):
@@ -413,7 +420,6 @@ class CollisionAvoidance(Behaviour):
             centring = self._centre(distances, motion, frame.time)
             if centring is not None:
                 return centring
-        self._shift = None  # an obstacle ahead: the table takes over
         return self._table_1(distances, motion, blocked, frame.time)
 
     def _contact_recovery(
@@ -441,7 +447,10 @@ class CollisionAvoidance(Behaviour):
 
     def _shift_step(self, left: str, right: str, now: float) -> Command | None:
         """A shift under way (a turn away from a close side with the way ahead
-        clear): nothing until it ends, then the turn back."""
+        clear): nothing until it ends, then the turn back (:func:`shift_return`),
+        except after ``max_shift`` with that side still close: turning back would
+        aim the robot at what it is shifting away from (a converging wall), so the
+        shift ends where it is."""
         shift = self._shift
         assert shift is not None
         trigger, other = (left, right) if shift.side == "left" else (right, left)
@@ -449,7 +458,10 @@ class CollisionAvoidance(Behaviour):
         if part is None:
             return None
         self._shift = None
-        return self._turn(shift.back, self.config.shift_angle * part)
+        if trigger == "c" and other == "f":
+            return None  # too long, and that side still close: do not turn back into it
+        cleared = trigger == "f" and other == "f"  # only then is the table's turn undone
+        return self._turn(shift.back, (self.config.shift_angle + cleared * shift.extra) * part)
 
     def _centre(self, distances: Distances, motion: Motion, now: float) -> Command | None:
         """In a narrow passage (moving forward, both sides close, the way ahead
@@ -472,6 +484,9 @@ class CollisionAvoidance(Behaviour):
         begins a shift."""
         left, right, frwd, bkwd = distances.labels
         prefer = self.prefer(distances) if left == right else None
+        shift, keep = self._shift, self.config.take_back_turns
+        if not keep:
+            self._shift = None  # an obstacle ahead: the table takes over
         name = self.table.decide(left, right, frwd, bkwd, motion.value, prefer)
         if name is None:
             return None
@@ -479,6 +494,12 @@ class CollisionAvoidance(Behaviour):
         if not blocked and left != right and name in _OPPOSITE:
             self._shift = _Shift("left" if left == "c" else "right", _OPPOSITE[name], now)
             return self._turn(name, self.config.shift_angle)
+        if keep and shift is not None:
+            if name in _OPPOSITE and name is not shift.back:
+                # the table turns the same way as the shift: taken back with it
+                self._shift = shift._replace(extra=shift.extra + self.config.turn_angle)
+            else:
+                self._shift = None  # any other obstacle ahead: the table takes over
         return self._command(name, self.config.speed)
 
     def _turn(self, name: CommandName, angle: float) -> Command:

@@ -45,6 +45,7 @@ from ..robot import Robot
 from ..serial.emulator import OnSession, back_to_start, serve
 from ..sim import SimulatedRobot, Telemetry, World
 from ..testing import RecordingRobot
+from .runner import world_identity
 
 __all__ = ["ROBOTS", "Serving", "experiment_world", "main", "parse_args"]
 
@@ -82,6 +83,8 @@ class Serving:
     robot: Robot
     on_session: OnSession | None = None
     about: str = ""
+    world: tuple[str, bytes] | None = None
+    """the served world's name and digest, announced at ``HELLO``"""
 
 
 def _simulator(args: argparse.Namespace) -> Serving:
@@ -109,7 +112,7 @@ def _simulator(args: argparse.Namespace) -> Serving:
         f"the simulated {description.name} in {path} (start x={x:g} m, y={y:g} m, heading "
         f"{math.degrees(heading):g}°; seed {args.seed}; {sessions})"
     )
-    return Serving(robot, on_session, about)
+    return Serving(robot, on_session, about, world_identity(world))
 
 
 def _recording(args: argparse.Namespace) -> Serving:
@@ -251,6 +254,7 @@ async def _main(args: argparse.Namespace, serving: Serving) -> int:
             baudrate=args.baudrate,
             watchdog=args.watchdog or None,
             on_session=serving.on_session,
+            world=serving.world,
         )
         async with server as served:
             print(f"emulator: serving {serving.about}", file=sys.stderr, flush=True)
@@ -272,6 +276,9 @@ def main(argv: list[str] | None = None) -> None:
         serving = ROBOTS[args.robot](args)
     except (OSError, ValueError) as error:  # WorldError is a ValueError
         print(f"error: {_one_line(error)}", file=sys.stderr)
+        sys.exit(2)
+    except RecursionError:
+        print(f"error: {args.world}: not valid TOML: nested too deeply", file=sys.stderr)
         sys.exit(2)
     status = asyncio.run(_main(args, serving))
     if status:

@@ -2,34 +2,45 @@
 
 An :class:`Experiment` says what to run (its world file, the clients it attaches
 to the sensing task, how long, and what success means); :func:`run` runs it on the
-simulator or on a serial robot and returns a :class:`RunResult` with the trace in
-memory; :func:`main` is the command line every ``examples.experimentN`` shares::
+simulator or on a serial robot and returns a :class:`RunResult` (with a trace path,
+the trace is written as the run goes and the result keeps only what its judgement
+needs); :func:`main` is the command line every ``examples.experimentN`` shares::
 
     python -m examples.experiment1 [--seed N] [--realtime] [--duration S]
         [--robot sim | serial:PORT[@BAUD] | pioneer:PORT[@BAUD] | pioneer:tcp://HOST:PORT]
-        [--model labmate | p3dx | FILE.toml]
-        [--plot PATH] [--trace PATH] [--quiet]
+        [--model labmate | p3dx | FILE.toml] [--world FILE]
+        [--client MODULE:CLASS[:PRIORITY] [KEY=VALUE ...]] ...
+        [--plot PATH] [--trace PATH] [--out DIR] [--quiet] [--no-noise]
 
-It prints the client roster, one line per verdict in the paper's style
-(``Accepted TURN-LEFT from 1``), then a summary.  Copy an example to make your own.
+Every option, and every output path, is checked before the run: a bad one is one
+line and exit status 2.  It prints the client roster, one line per verdict in the
+paper's style (``Accepted TURN-LEFT from 1``), then a summary.  Copy an example to
+make your own.
 """
 
 from __future__ import annotations
 
 import argparse
+import array
 import asyncio
 import contextlib
+import hashlib
+import heapq
 import inspect
 import itertools
 import logging
 import math
+import os
+import signal
 import sys
+import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from types import TracebackType
+from typing import Any, NoReturn, Protocol
 
 import numpy as np
 from pydantic import BaseModel
@@ -38,17 +49,44 @@ from .. import clock
 from ..body import to_world, to_world_pose
 from ..commands import Outcome, Verdict
 from ..description import DescriptionError, RobotDescription, load_description
+from ..errors import CommandingSensorsError
 from ..frames import Reactor
-from ..robot import Pose, Robot, RobotError
+from ..robot import Pose, Robot, RobotError, RobotState
 from ..sensing import SensorHub
-from ..server import Server, ServerRecord, Subscription
-from ..sim import SimConfig, SimulatedRobot, World, WorldError
+from ..serial.messages import WORLD_DIGEST_SIZE, Welcome
+from ..server import Decision, Notice, Server, ServerRecord, Subscription
+from ..sim import SimConfig, SimulatedRobot, Telemetry, World, WorldError
 from ..sim.sensors import SonarConfig
+from ..sim.telemetry import PoseRecord
 from .figures import FiguresUnavailable, plot_trace
 from .live import LiveView, open_live_view
-from .trace import AnyRecord, ClientEntry, Trace, TraceEnd, TraceHeader, TracingRobot, write_trace
+from .trace import (
+    TRACE_FORMATS,
+    AnyRecord,
+    ClientEntry,
+    Trace,
+    TraceEnd,
+    TraceError,
+    TraceHeader,
+    TraceWriter,
+    TracingRobot,
+    open_trace,
+    read_trace,
+)
 
-__all__ = ["Experiment", "RunResult", "main", "run", "run_sync"]
+__all__ = [
+    "Experiment",
+    "OutputError",
+    "RunError",
+    "RunResult",
+    "TraceStream",
+    "execute",
+    "main",
+    "plan_outputs",
+    "run",
+    "run_sync",
+    "world_identity",
+]
 
 logger = logging.getLogger("commanding_sensors.tooling.runner")
 
@@ -92,6 +130,13 @@ class RunResult:
     """What could not be judged (e.g. anything needing the truth, over serial)."""
     trace_path: Path | None = None
     plot_path: Path | None = None
+    tallies: Tallies | None = None
+    """A run that wrote its trace as it went counts its verdicts and its control
+    spans here, as they pass, instead of keeping every verdict and notice."""
+    poses: np.ndarray | None = None
+    """A run that wrote its trace as it went keeps its path here, not as records:
+    the true poses (simulator) or the odometry (serial, in the robot's frame), one
+    ``(x, y, heading)`` row each."""
 
     @property
     def success(self) -> bool:
@@ -100,7 +145,9 @@ class RunResult:
     @property
     def has_truth(self) -> bool:
         """True when the run knows the true pose (the simulator), not only odometry."""
-        return bool(self.trace.of_kind("pose"))
+        return bool(self.trace.of_kind("pose")) or (
+            self.poses is not None and len(self.poses) > 0 and self.trace.header.robot == "sim"
+        )
 
     @property
     def collisions(self) -> int:
@@ -117,13 +164,18 @@ class RunResult:
     @property
     def true_path(self) -> list[Pose]:
         """The true poses (simulator only; empty for a serial robot)."""
+        if self.poses is not None:
+            return [Pose(*row) for row in self.poses.tolist()] if self.has_truth else []
         return [p.true_pose for p in self.trace.of_kind("pose")]
 
     @property
     def odometry_path(self) -> list[Pose]:
         """The odometry of every state reading, in the world frame."""
-        poses = [s.pose for s in self.trace.of_kind("state")]
-        return [Pose(*p) for p in to_world(self.world.start, np.reshape(poses, (-1, 3))).tolist()]
+        if self.poses is not None and not self.has_truth:
+            poses = self.poses
+        else:
+            poses = np.reshape([s.pose for s in self.trace.of_kind("state")], (-1, 3))
+        return [Pose(*p) for p in to_world(self.world.start, poses).tolist()]
 
     @property
     def path(self) -> list[Pose]:
@@ -136,24 +188,21 @@ class RunResult:
         return sum(math.dist(a[:2], b[:2]) for a, b in itertools.pairwise(path))
 
     def verdict_counts(self) -> dict[str, Counter[str]]:
-        counts: dict[str, Counter[str]] = {}
+        if self.tallies is not None:
+            return self.tallies.counts
+        tallies = Tallies()
         for verdict in self.trace.verdicts:
-            counts.setdefault(verdict.client, Counter())[verdict.outcome.value] += 1
-        return counts
+            tallies.add(verdict)
+        return tallies.counts
 
     def control_share(self) -> dict[str, float]:
         """The share of the run each client was in control (idle not counted)."""
-        spans: dict[str, float] = {}
-        current: tuple[str, float] | None = None
-        for notice in self.trace.of_kind("notice"):
-            if notice.event in ("control", "idle", "stop"):
-                if current is not None:
-                    spans[current[0]] = spans.get(current[0], 0.0) + notice.time - current[1]
-                current = (notice.client, notice.time) if notice.event == "control" else None
-        if current is not None:
-            spans[current[0]] = spans.get(current[0], 0.0) + self.sim_seconds - current[1]
-        total = sum(spans.values()) or 1.0
-        return {name: share / total for name, share in spans.items()}
+        tallies = self.tallies
+        if tallies is None:
+            tallies = Tallies()
+            for notice in self.trace.of_kind("notice"):
+                tallies.add(notice)
+        return tallies.shares(self.trace.end.time if self.trace.end else math.inf)
 
     def took_over(self, client_id: int, loser_id: int | None = None) -> bool:
         """True if client ``client_id`` won a decision (against ``loser_id``'s command
@@ -169,12 +218,73 @@ class RunResult:
         return False
 
 
+def world_identity(world: World) -> tuple[str, bytes]:
+    """A world's name and digest (the first 8 bytes of the SHA-256 of its
+    validated contents, so the same walls in another layout of the file match):
+    what the serial emulator announces at ``HELLO`` and a run checks."""
+    digest = hashlib.sha256(world.spec.model_dump_json().encode("utf-8")).digest()
+    return world.spec.name, digest[:WORLD_DIGEST_SIZE]
+
+
+def check_served_world(welcome: Welcome | None, world: World, robot: str) -> None:
+    """Refuse (:class:`RobotError`) to run in ``world`` on a serial robot whose
+    ``WELCOME`` announced another world; a robot that announces none (a real one)
+    is taken as it is."""
+    if welcome is None or not welcome.digest:
+        return
+    name, digest = world_identity(world)
+    if welcome.digest != digest:
+        raise RobotError(
+            f"{robot} serves the world {welcome.world!r} ({welcome.digest.hex()}), not this "
+            f"run's {name!r} ({digest.hex()}): start the emulator with this run's world "
+            "(--experiment NAME or --world FILE)"
+        )
+
+
 def jittered(start: Pose, seed: int, jitter: tuple[float, float]) -> Pose:
     """``start`` moved by up to ``jitter`` (metres, degrees), drawn from ``seed``."""
     rng = np.random.default_rng([seed, 0x5EED])
     dx, dy = rng.uniform(-jitter[0], jitter[0], size=2)
     dh = math.radians(float(rng.uniform(-jitter[1], jitter[1])))
     return Pose(start.x + float(dx), start.y + float(dy), start.heading + dh)
+
+
+def default_model(robot: str) -> str:
+    """The description a robot spec implies: a Pioneer is a P3-DX unless told
+    otherwise; anything else the paper's LABMATE."""
+    return "p3dx" if robot.startswith("pioneer:") else "labmate"
+
+
+class Driven(Robot, Protocol):
+    """A robot that is entered and left (``async with``): the simulator or a driver."""
+
+    async def __aenter__(self) -> Any: ...
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> Any: ...
+
+
+def open_robot(spec: str, sim: SimulatedRobot, description: RobotDescription) -> Driven:
+    """The robot a ``--robot`` spec names (not yet entered): ``sim`` is ``sim``
+    itself; a serial LABMATE or a Pioneer (described by ``description``) is a new
+    driver on the port the spec names."""
+    kind, port, baud = parse_robot(spec)
+    if kind == "sim" or port is None:
+        return sim
+    if kind == "pioneer":
+        from ..pioneer import PioneerRobot
+
+        # Every Pioneer starts at 9600 baud; @BAUD asks it for another (HOSTBAUD).
+        return PioneerRobot(
+            port, 9600, switch_baud=None if baud == 9600 else baud, description=description
+        )
+    from ..serial import SerialRobot
+
+    return SerialRobot(port, baud)
 
 
 def parse_robot(spec: str) -> tuple[str, str | None, int]:
@@ -193,30 +303,203 @@ def parse_robot(spec: str) -> tuple[str, str | None, int]:
     )
 
 
+class Tallies:
+    """What a run's summary counts, counted as its records pass: the verdicts of
+    each client by outcome, and how long each client was in control (from the
+    ``control`` notices to the next ``control``, ``idle`` or ``stop``)."""
+
+    def __init__(self) -> None:
+        self.counts: dict[str, Counter[str]] = {}
+        self.spans: dict[str, float] = {}
+        self._current: tuple[str, float] | None = None
+
+    def add(self, record: AnyRecord) -> None:
+        if isinstance(record, Verdict):
+            self.counts.setdefault(record.client, Counter())[record.outcome.value] += 1
+        elif isinstance(record, Notice) and record.event in ("control", "idle", "stop"):
+            self._close(record.time)
+            if record.event == "control" and record.client is not None:
+                self._current = (record.client, record.time)
+
+    def _close(self, now: float) -> None:
+        if self._current is not None:
+            name, since = self._current
+            self.spans[name] = self.spans.get(name, 0.0) + now - since
+        self._current = None
+
+    def shares(self, end: float) -> dict[str, float]:
+        """Each client's share of the time someone was in control, up to ``end``."""
+        spans = dict(self.spans)
+        if self._current is not None and math.isfinite(end):
+            name, since = self._current
+            spans[name] = spans.get(name, 0.0) + end - since
+        total = sum(spans.values()) or 1.0
+        return {name: share / total for name, share in spans.items()}
+
+
+class TraceStream:
+    """A run's records, gathered from their three sources as the run goes: the
+    simulator's truth (``telemetry``: poses, collisions, placements), the readings
+    the clients were given (``tracing``) and the server's records (``records``).
+
+    Each :meth:`tick` takes what the sources hold (so they stay small), holds back
+    the last :data:`HOLDBACK` seconds (a source may still add records a little
+    older than the newest), and writes the rest in time order to ``writer`` and
+    flushes it.  ``kept`` is what the run's in-memory :class:`Trace` holds: every
+    record when ``keep`` is ``None``; else the kinds in ``keep``, of the decisions
+    the first :data:`DECISIONS_EACH` of each kind of contest (who won, with which
+    command, against whom: enough to tell whether a client ever took over; the
+    trace holds them all), of the notices not the frequent ones
+    (:data:`FREQUENT_NOTICES`; control is counted in ``tallies`` with the
+    verdicts), and the path
+    (the ``path`` kind's poses: ``pose`` records' true poses, or ``state``
+    readings' odometry) is then kept as three numbers a pose in ``poses``, so a
+    long run's memory stays flat.
+    """
+
+    HOLDBACK = 0.5
+    """s of robot time a record waits before it is written"""
+
+    def __init__(
+        self,
+        telemetry: Telemetry | None,
+        tracing: TracingRobot,
+        records: list[ServerRecord],
+        keep: frozenset[str] | None = None,
+        path: str = "pose",
+    ) -> None:
+        self.telemetry = telemetry
+        self.tracing = tracing
+        self.records = records
+        self.keep = keep
+        self.path_kind = path
+        self.poses = array.array("d")
+        self.tallies = Tallies()
+        self._contests: Counter[tuple[int | None, str, frozenset[int]]] = Counter()
+        self.writer: TraceWriter | None = None
+        self.kept: list[AnyRecord] = []
+        self._pending: list[tuple[float, int, AnyRecord]] = []
+        self._count = itertools.count()  # ties in time keep their order
+
+    def _take(self) -> None:
+        fresh: list[AnyRecord] = []
+        if self.telemetry is not None:
+            queue = self.telemetry.records
+            while queue:
+                truth = queue.popleft()
+                if truth.kind in TRUTH:
+                    fresh.append(truth)
+        fresh.extend(self.tracing.readings)
+        self.tracing.readings.clear()
+        fresh.extend(self.records)
+        self.records.clear()
+        for record in fresh:
+            heapq.heappush(self._pending, (_time_of(record), next(self._count), record))
+
+    def tick(self, now: float) -> None:
+        """Write (and flush) what is older than ``now`` less the holdback."""
+        self._release(now - self.HOLDBACK)
+
+    def drain(self) -> None:
+        """Write everything gathered so far (the run is over)."""
+        self._release(math.inf)
+
+    def _worth_keeping(self, record: AnyRecord) -> bool:
+        if isinstance(record, Decision):
+            winner = record.winner
+            contest = (
+                None if winner is None else winner.client_id,
+                "" if winner is None else winner.command.name,
+                frozenset(loser.client_id for loser in record.losers),
+            )
+            self._contests[contest] += 1
+            return self._contests[contest] <= DECISIONS_EACH
+        if isinstance(record, Notice):
+            return record.event not in FREQUENT_NOTICES
+        return True
+
+    def _release(self, until: float) -> None:
+        self._take()
+        pending = self._pending
+        while pending and pending[0][0] <= until:
+            record = heapq.heappop(pending)[2]
+            if self.writer is not None:
+                self.writer.write(record)
+            self.tallies.add(record)
+            if self.keep is None:
+                self.kept.append(record)
+            elif record.kind in self.keep and self._worth_keeping(record):
+                self.kept.append(record)
+            elif record.kind == self.path_kind:
+                if isinstance(record, PoseRecord):
+                    self.poses.extend(record.true_pose)
+                elif isinstance(record, RobotState):
+                    self.poses.extend(record.pose)
+        if self.writer is not None:
+            self.writer.flush()
+
+
+TRUTH = frozenset({"pose", "collision", "placed"})
+"""The kinds of the simulator's records a trace holds (its readings come from the
+tracing robot, what the clients were given)."""
+
+FREQUENT_NOTICES = frozenset({"control", "idle", "lock", "unlock", "release"})
+"""Notices a run that writes its trace leaves to the trace (an emergency is kept:
+over a serial link the bumpers' are its collisions)"""
+
+DECISIONS_EACH = 20
+"""How many decisions of each kind of contest a run that writes its trace keeps"""
+
+JUDGED = frozenset({"collision", "placed", "decision", "notice"})
+"""What a run that writes its trace keeps in memory as records for its judgement
+and summary (not the readings, most of a trace); its path it keeps as numbers."""
+
+
 async def run(
     experiment: Experiment,
     *,
     seed: int = 1,
     duration: float | None = None,
     robot: str = "sim",
-    model: str | Path = "labmate",
+    model: str | Path | None = None,
     realtime: bool = False,
     sonar_noise: bool = True,
     quiet: bool = True,
     progress: bool = False,
     live: bool = False,
     partial: list[RunResult] | None = None,
+    world: World | str | Path | None = None,
+    extra: Sequence[tuple[Reactor, int | None]] = (),
+    trace: str | Path | None = None,
 ) -> RunResult:
     """Run ``experiment`` once (inside a running loop of the right time mode).
+
+    ``world`` replaces the experiment's own (its criteria are then skipped, and
+    the result's notes say so); ``extra`` adds clients of one's own after the
+    experiment's, each with its priority (``None``: its own).  ``trace``: write the
+    trace there as the run goes (flushed every :attr:`TraceStream.HOLDBACK` s or
+    so of robot time, so a crash or a kill keeps what was collected); the
+    result's in-memory trace then holds only what its judgement needs
+    (:data:`JUDGED`), so a long run's memory stays flat.
 
     If the run is cancelled (Ctrl-C), what it collected so far is appended to
     ``partial`` as a result whose trace ends with reason ``interrupted``, and the
     cancellation goes on.  ``model``: the robot's description (a shipped name or
-    a TOML path), for the simulator and the clients alike."""
-    world = World.from_toml(experiment.world)
-    description = load_description(model)
+    a TOML path), for the simulator and the clients alike (default: ``p3dx`` on a
+    Pioneer, else ``labmate``)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise RunError(f"seed: a whole number from 0, got {seed!r}")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise RunError(f"duration: a finite number of seconds above 0, got {duration!r}")
+    own_world = world is None
+    if isinstance(world, World):
+        pass
+    else:
+        world = World.from_toml(experiment.world if world is None else world)
     duration = experiment.duration if duration is None else duration
-    kind, port, baud = parse_robot(robot)
+    kind = parse_robot(robot)[0]
+    model = default_model(robot) if model is None else model
+    description = load_description(model)
     config = SimConfig(sonar=SonarConfig(noise=None if sonar_noise else 0.0))
     sim = SimulatedRobot(
         world, seed=seed, realtime=realtime, config=config, description=description
@@ -225,24 +508,17 @@ async def run(
     if kind == "sim" and any(experiment.start_jitter):
         start = jittered(world.start, seed, experiment.start_jitter)
         sim.place(*start)
-    low_level: Robot
-    if kind == "sim":
-        low_level = sim
-    elif kind == "pioneer":
-        from ..pioneer import PioneerRobot
-
-        assert port is not None
-        # Every Pioneer starts at 9600 baud; @BAUD asks it for another (HOSTBAUD).
-        low_level = PioneerRobot(
-            port, 9600, switch_baud=None if baud == 9600 else baud, description=description
-        )
-    else:
-        from ..serial import SerialRobot
-
-        assert port is not None
-        low_level = SerialRobot(port, baud)
+    low_level = open_robot(robot, sim, description)
     tracing = TracingRobot(low_level)
     records: list[ServerRecord] = []
+    keep = None if trace is None else JUDGED
+    stream = TraceStream(
+        sim.telemetry if kind == "sim" else None,
+        tracing,
+        records,
+        keep,
+        path="pose" if kind == "sim" else "state",
+    )
     loop = asyncio.get_running_loop()
     started_wall, started = time.perf_counter(), loop.time()
     echo: logging.Handler | None = None
@@ -256,11 +532,51 @@ async def run(
     roster: list[ClientEntry] = []
     reason = "duration"
 
+    def header() -> TraceHeader:
+        return TraceHeader(
+            experiment=experiment.name,
+            seed=seed,
+            robot=robot,
+            world=world.spec,
+            clients=tuple(roster),
+            config={
+                "duration": duration,
+                "realtime": realtime,
+                "sonar_noise": sonar_noise,
+                "start": list(start),
+                "model": str(model),
+            },
+        )
+
     def finish(reason: str) -> RunResult:
-        return _result(
-            experiment, seed, robot, world, start, roster, sim, tracing, records, reason,
-            started, started_wall, duration, realtime, sonar_noise, str(model),
-        )  # fmt: skip
+        stream.drain()
+        end = TraceEnd(time=loop.time(), reason=reason)
+        if stream.writer is None and trace is not None:
+            stream.writer = open_trace(trace, header())  # it ended before it began
+            stream.drain()
+        if stream.writer is not None:
+            stream.writer.close(end)
+        result = RunResult(
+            experiment=experiment,
+            seed=seed,
+            world=world,
+            trace=Trace(header(), stream.kept, end=end),
+            sim_seconds=loop.time() - started,
+            wall_seconds=time.perf_counter() - started_wall,
+            trace_path=None if trace is None else Path(trace),
+            poses=None if keep is None else np.reshape(stream.poses, (-1, 3)),
+            tallies=None if keep is None else stream.tallies,
+        )
+        if own_world:
+            result.failures = experiment.check(result)
+        else:
+            if result.collisions:
+                result.failures.append(f"{result.collisions} collisions")
+            result.notes.append(
+                f"{experiment.name}'s own criteria skipped: they need its world "
+                f"({experiment.world.name}); judged: no collision"
+            )
+        return result
 
     try:
         async with contextlib.AsyncExitStack() as stack:
@@ -268,16 +584,21 @@ async def run(
                 await stack.enter_async_context(sim)
             else:
                 await stack.enter_async_context(low_level)
+                check_served_world(getattr(low_level, "welcome", None), world, robot)
             # Entered before the server, so it ends after it: the collector's stream
             # closes when the server stops.
             tasks = await stack.enter_async_context(asyncio.TaskGroup())
             server = await stack.enter_async_context(Server(tracing, seed=seed))
             tasks.create_task(_collect(server.subscribe(), records), name="trace-collector")
             hub = await stack.enter_async_context(SensorHub(server))
-            reactors = _clients(experiment, world, description)
-            for reactor in reactors:
-                client = hub.attach(reactor).client
+            reactors = [*_clients(experiment, world, description)]
+            chosen: list[tuple[Reactor, int | None]] = [(r, None) for r in reactors]
+            for reactor, priority in [*chosen, *extra]:
+                client = hub.attach(reactor, priority=priority).client
                 roster.append(ClientEntry(name=client.name, id=client.id, priority=client.priority))
+            reactors.extend(reactor for reactor, _ in extra)
+            if trace is not None:
+                stream.writer = open_trace(trace, header())
             view: LiveView | str | None = open_live_view(world, description) if live else None
             if isinstance(view, str):
                 print(f"live view off ({view}); the trace and figure go to files", file=sys.stderr)
@@ -294,6 +615,7 @@ async def run(
             next_progress = started + 5.0
             while loop.time() < deadline:
                 await asyncio.sleep(min(0.25, deadline - loop.time()))
+                stream.tick(loop.time())
                 if progress and loop.time() >= next_progress:
                     next_progress += 5.0
                     print(f"... {loop.time() - started:.0f} of {duration:.0f} s", file=sys.stderr)
@@ -308,8 +630,15 @@ async def run(
                         reason = "finished"
                         break
     except asyncio.CancelledError:
+        result = finish("interrupted")
         if partial is not None:
-            partial.append(finish("interrupted"))
+            partial.append(result)
+        raise
+    except BaseException:
+        if stream.writer is not None:  # what was collected, up to the error
+            with contextlib.suppress(Exception):
+                stream.drain()
+            stream.writer.close(TraceEnd(time=loop.time(), reason="error"))
         raise
     finally:
         if echo is not None:
@@ -318,59 +647,8 @@ async def run(
     return finish(reason)
 
 
-def _result(
-    experiment: Experiment,
-    seed: int,
-    robot: str,
-    world: World,
-    start: Pose,
-    roster: list[ClientEntry],
-    sim: SimulatedRobot,
-    tracing: TracingRobot,
-    records: list[ServerRecord],
-    reason: str,
-    started: float,
-    started_wall: float,
-    duration: float,
-    realtime: bool,
-    sonar_noise: bool,
-    model: str = "labmate",
-) -> RunResult:
-    """The run's result, its trace in memory, ending with ``reason``."""
-    loop = asyncio.get_running_loop()
-    kind = "sim" if robot == "sim" else "serial"
-    sim_seconds = loop.time() - started
-    header = TraceHeader(
-        experiment=experiment.name,
-        seed=seed,
-        robot=robot,
-        world=world.spec,
-        clients=tuple(roster),
-        config={
-            "duration": duration,
-            "realtime": realtime,
-            "sonar_noise": sonar_noise,
-            "start": list(start),
-            "model": model,
-        },
-    )
-    truth: list[AnyRecord] = (
-        [r for r in sim.telemetry.records if r.kind in ("pose", "collision", "placed")]
-        if kind == "sim"
-        else []
-    )
-    everything: list[AnyRecord] = [*truth, *tracing.readings, *records]
-    everything.sort(key=_time_of)
-    result = RunResult(
-        experiment=experiment,
-        seed=seed,
-        world=world,
-        trace=Trace(header, everything, end=TraceEnd(time=loop.time(), reason=reason)),
-        sim_seconds=sim_seconds,
-        wall_seconds=time.perf_counter() - started_wall,
-    )
-    result.failures = experiment.check(result)
-    return result
+class RunError(CommandingSensorsError, ValueError):
+    """A run's option is out of range (named, with the value)."""
 
 
 def _clients(
@@ -424,6 +702,7 @@ def summary(result: RunResult) -> str:
             f"  {name}: {counts['accepted']} accepted, {counts['rejected']} rejected"
             + "".join(f", {counts[o]} {o}" for o in ("expired", "refused", "failed") if counts[o])
         )
+    lines.extend(f"  note: {note}" for note in result.notes)
     interrupted = result.trace.end is not None and result.trace.end.reason == "interrupted"
     if interrupted:
         lines.append(f"result: interrupted after {result.sim_seconds:.1f} s (not judged)")
@@ -445,93 +724,311 @@ def positive_seconds(text: str) -> float:
     return value
 
 
-def _parser(experiment: Experiment) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog=f"python -m examples.{experiment.name}", description=experiment.title
-    )
-    parser.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+def seed_number(text: str) -> int:
+    """An argparse type: a seed, a whole number from 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value}: give a whole number from 0")
+    return value
+
+
+def robot_spec(text: str) -> str:
+    """An argparse type: ``sim``, ``serial:PORT[@BAUD]`` or ``pioneer:PORT[@BAUD]``,
+    a port that is a path existing now (a URL such as ``socket://`` or ``tcp://``
+    is left to the link)."""
+    try:
+        kind, port, _ = parse_robot(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix("--robot: ")) from None
+    if kind != "sim" and port is not None and "://" not in port:
+        if port.startswith(("/", ".")) and not Path(port).exists():
+            raise argparse.ArgumentTypeError(f"{text!r}: the port {port} does not exist")
+    return text
+
+
+def model_spec(text: str) -> str:
+    """An argparse type: a shipped robot description's name or a TOML file, loaded
+    now so that a bad one is refused before the run."""
+    try:
+        load_description(text)
+    except DescriptionError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose complaint is one line (and exit status 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message} (--help lists the options)\n")
+
+
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+"""What a figure may be written as (by its path's suffix)."""
+
+
+class OutputError(CommandingSensorsError, ValueError):
+    """An output path that cannot be written (or would overwrite an input)."""
+
+
+def prepare_output(path: Path, what: str) -> Path:
+    """Check that ``path`` can be written, before the run: its folder exists (only
+    its last level is made, and only if the folder above it exists), it is not a
+    folder, and it may be written.  Raises :class:`OutputError` naming it."""
+    folder = path.parent
+    if not folder.exists():
+        if not folder.parent.is_dir():
+            raise OutputError(f"{what} {path}: the folder {folder.parent} does not exist")
+        try:
+            folder.mkdir()
+        except OSError as error:
+            raise OutputError(f"{what} {path}: cannot make {folder}: {error.strerror}") from None
+    if not folder.is_dir():
+        raise OutputError(f"{what} {path}: {folder} is not a folder")
+    if path.is_dir():
+        raise OutputError(f"{what} {path}: is a folder")
+    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise OutputError(f"{what} {path}: cannot be written (permission denied)")
+    return path
+
+
+def figure_path(plot: Path | str, name: str) -> Path:
+    """Where ``--plot PATH`` writes: into it as ``name`` when it is a folder (or
+    ends with ``/``), with ``.png`` added when it has no suffix; a suffix not in
+    :data:`FIGURE_SUFFIXES` raises :class:`OutputError`."""
+    text = str(plot)
+    path = Path(plot)
+    if text.endswith(("/", os.sep)) or path.is_dir():
+        return path / name
+    if not path.suffix:
+        return path.with_suffix(".png")
+    if path.suffix.lower() not in FIGURE_SUFFIXES:
+        known = ", ".join(FIGURE_SUFFIXES)
+        raise OutputError(f"figure {path}: {path.suffix} is not a figure format ({known})")
+    return path
+
+
+def trace_path_checked(path: Path) -> Path:
+    """``path`` as a trace: its suffix names a trace format (``.jsonl``)."""
+    if path.suffix.lower() not in TRACE_FORMATS:
+        known = ", ".join(sorted(TRACE_FORMATS))
+        raise OutputError(f"trace {path}: a trace is written as {known}")
+    return path
+
+
+def plan_outputs(
+    trace: Path | None,
+    plot: Path | None,
+    out: Path,
+    stem: str,
+    inputs: Sequence[Path] = (),
+) -> tuple[Path, Path]:
+    """The trace and the figure a run writes, checked before it starts: ``trace``
+    or ``out/STEM.jsonl``; ``plot`` (see :func:`figure_path`) or the trace's path
+    with ``.png``.  Neither may be an input, nor the other.  Raises
+    :class:`OutputError`."""
+    trace_path = trace_path_checked(trace or out / f"{stem}.jsonl")
+    plot_path = trace_path.with_suffix(".png") if plot is None else figure_path(plot, f"{stem}.png")
+    if _same(trace_path, plot_path):
+        raise OutputError(f"figure {plot_path}: the same file as the trace")
+    for path, what in ((trace_path, "trace"), (plot_path, "figure")):
+        if any(_same(path, given) for given in inputs):
+            raise OutputError(f"{what} {path}: would overwrite an input")
+        prepare_output(path, what)
+    return trace_path, plot_path
+
+
+def _same(a: Path, b: Path) -> bool:
+    return a.resolve() == b.resolve()
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """While inside, SIGTERM is handled like Ctrl-C (SIGINT): the run stops, its
+    trace is closed with reason ``interrupted``, and the summary is printed."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    def interrupt(signum: int, frame: object) -> None:
+        signal.raise_signal(signal.SIGINT)
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def add_run_options(parser: argparse.ArgumentParser, duration: float | None) -> None:
+    """The options every experiment runner (and ``run RUN.toml``) shares."""
+    parser.add_argument("--seed", type=seed_number, default=None, help="random seed (default 1)")
     parser.add_argument("--realtime", action="store_true", help="run with the wall clock")
     parser.add_argument(
         "--duration",
         type=positive_seconds,
         default=None,
-        help=f"robot seconds (default {experiment.duration:g})",
+        help="robot seconds" + (f" (default {duration:g})" if duration else ""),
     )
     parser.add_argument(
         "--robot",
-        default="sim",
+        type=robot_spec,
+        default=None,
         help="sim (default), serial:PORT[@BAUD], pioneer:PORT[@BAUD] or pioneer:tcp://HOST:PORT",
     )
     parser.add_argument(
         "--model",
+        type=model_spec,
         default=None,
         help="the robot: labmate (default; p3dx with --robot pioneer:...), p3dx or a TOML file",
     )
-    parser.add_argument("--plot", type=Path, default=None, help="figure path (PNG)")
-    parser.add_argument("--trace", type=Path, default=None, help="trace path (JSON lines)")
+    parser.add_argument("--plot", type=Path, default=None, help="figure path (.png, .pdf, .svg)")
+    parser.add_argument("--trace", type=Path, default=None, help="trace path (.jsonl)")
     parser.add_argument(
         "--out",
         type=Path,
         default=Path("out"),
-        help="folder for the default trace and figure (default ./out)",
+        help="folder for the trace and the figure when --trace and --plot are not given "
+        "(default ./out)",
     )
     parser.add_argument("--quiet", action="store_true", help="only the summary")
     parser.add_argument("--no-noise", action="store_true", help="turn sonar noise off")
+
+
+def _parser(experiment: Experiment) -> argparse.ArgumentParser:
+    parser = Parser(prog=f"python -m examples.{experiment.name}", description=experiment.title)
+    add_run_options(parser, experiment.duration)
+    parser.add_argument(
+        "--world",
+        type=Path,
+        default=None,
+        help="any world file instead of the experiment's (its own criteria are then skipped)",
+    )
+    parser.add_argument(
+        "--client",
+        nargs="+",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="add a client of one's own: MODULE:CLASS[:PRIORITY] then its parameters as "
+        "KEY=VALUE (TOML values: 0.5, true, 'text'); repeatable",
+    )
     return parser
 
 
 def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
     """The command line of an experiment; returns the exit status (0: success)."""
-    args = _parser(experiment).parse_args(argv)
-    logging.basicConfig(
-        level=logging.ERROR if args.quiet else logging.WARNING, format="%(message)s"
-    )
+    from .runfile import RunFileError, client_from_words, load_world
+
+    parser = _parser(experiment)
+    args = parser.parse_args(argv)
+    seed = 1 if args.seed is None else args.seed
+    robot = args.robot or "sim"
     try:
-        parse_robot(args.robot)
-        if args.model is None:  # a Pioneer is a P3-DX unless told otherwise
-            args.model = "p3dx" if args.robot.startswith("pioneer:") else "labmate"
-        load_description(args.model)
-    except ValueError as error:  # DescriptionError included
-        print(error, file=sys.stderr)
+        model = default_model(robot) if args.model is None else args.model
+        description = load_description(model)
+        world = load_world(args.world) if args.world is not None else None
+        if world is not None:
+            try:  # the experiment's clients may need something of the world (a goal)
+                _clients(experiment, world, description)
+            except ValueError as error:
+                raise RunFileError(str(error)) from None
+        extra = [client_from_words(words, world, description) for words in args.client]
+        inputs = [experiment.world, *([args.world] if args.world else [])]
+        trace_path, plot_path = plan_outputs(
+            args.trace, args.plot, args.out, f"{experiment.name}-seed{seed}", inputs
+        )
+    except (WorldError, RunFileError, OutputError, DescriptionError) as error:
+        print(f"{parser.prog}: {error}", file=sys.stderr)
         return 2
-    if args.robot != "sim":
-        seconds = args.duration or experiment.duration
+    return execute(
+        experiment,
+        trace_path=trace_path,
+        plot_path=plot_path,
+        seed=seed,
+        duration=args.duration,
+        robot=robot,
+        realtime=args.realtime,
+        sonar_noise=not args.no_noise,
+        quiet=args.quiet,
+        world=world,
+        extra=extra,
+        model=model,
+    )
+
+
+def _whole(path: Path) -> Trace:
+    """The trace written to ``path``, read back whole for the figure (a run that
+    writes its trace keeps only what its judgement needs)."""
+    try:
+        return read_trace(path)
+    except TraceError as error:
+        if error.trace is None:
+            raise
+        return error.trace
+
+
+def execute(
+    experiment: Experiment,
+    *,
+    trace_path: Path,
+    plot_path: Path,
+    seed: int,
+    duration: float | None,
+    robot: str,
+    realtime: bool,
+    sonar_noise: bool,
+    quiet: bool,
+    world: World | None = None,
+    extra: Sequence[tuple[Reactor, int | None]] = (),
+    model: str | Path | None = None,
+) -> int:
+    """Run, print the summary, write the figure; the exit status (0: success, 1:
+    not, 2: could not run, 130: interrupted).  The outputs were checked before."""
+    logging.basicConfig(level=logging.ERROR if quiet else logging.WARNING, format="%(message)s")
+    if robot != "sim":
+        seconds = duration or experiment.duration
         print(
-            f"{args.robot}: a serial robot runs in real time (up to {seconds:g} s); "
-            f"the emulator must serve this experiment's world ({experiment.world.name})",
+            f"{robot}: a serial robot runs in real time (up to {seconds:g} s); "
+            f"the emulator must serve this run's world "
+            f"({(world.source if world is not None else experiment.world.name)})",
             file=sys.stderr,
         )
     partial: list[RunResult] = []
     try:
-        result = run_sync(
-            experiment,
-            partial=partial,
-            seed=args.seed,
-            duration=args.duration,
-            robot=args.robot,
-            model=args.model,
-            realtime=args.realtime,
-            sonar_noise=not args.no_noise,
-            quiet=args.quiet,
-            progress=args.realtime or args.robot != "sim",
-            live=args.realtime and not args.quiet,
-        )
-    except (RobotError, WorldError, DescriptionError) as error:
+        with sigterm_as_interrupt():
+            result = run_sync(
+                experiment,
+                partial=partial,
+                seed=seed,
+                duration=duration,
+                robot=robot,
+                model=model,
+                realtime=realtime,
+                sonar_noise=sonar_noise,
+                quiet=quiet,
+                progress=realtime or robot != "sim",
+                live=realtime and not quiet,
+                world=world,
+                extra=extra,
+                trace=trace_path,
+            )
+    except (RobotError, WorldError, TraceError, RunError, DescriptionError) as error:
         print(f"error: {error}", file=sys.stderr)
+        if trace_path.exists():
+            print(f"trace (up to the error): {trace_path}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         if not partial:
             raise
         result = partial[0]
-        print("interrupted: writing what was collected", file=sys.stderr)
-    trace_path = args.trace or args.out / f"{experiment.name}-seed{args.seed}.jsonl"
-    trace = result.trace
-    result.trace_path = write_trace(trace_path, trace.header, trace.records, end=trace.end)
-    plot_path = args.plot or trace_path.with_suffix(".png")
+        print("interrupted: the trace holds what was collected", file=sys.stderr)
     print(summary(result))
     print(f"trace: {result.trace_path}")
     try:
-        result.plot_path = plot_trace(result.trace, plot_path)
+        result.plot_path = plot_trace(_whole(trace_path), plot_path)
         print(f"figure: {result.plot_path}")
     except FiguresUnavailable as error:
         print(f"figure: not drawn ({error})")

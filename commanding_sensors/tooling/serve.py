@@ -33,13 +33,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .. import clock
-from ..robot import Robot, RobotError
+from ..description import DescriptionError, load_description
+from ..robot import RobotError
 from ..sensing import SensorHub
 from ..server import Server, ServerRecord
-from ..sim import SimConfig, SimulatedRobot, World, WorldError
-from ..sim.sensors import SonarConfig
+from ..sim import SimulatedRobot, World, WorldError
 from . import runner
-from .trace import ClientEntry, TracingRobot, write_trace
+from .trace import ClientEntry, Trace, TraceEnd, TraceHeader, TracingRobot, write_trace
 
 if TYPE_CHECKING:
     from ..remote import ServeBridge, ZenohSettings
@@ -53,7 +53,9 @@ OnReady = Callable[["ServeBridge"], Awaitable[None]]
 
 def load_experiment(name: str) -> runner.Experiment:
     """``experiment1`` (one of ``examples/``) or a module path with an ``EXPERIMENT``."""
-    module = importlib.import_module(name if "." in name else f"examples.{name}")
+    module = importlib.import_module(
+        name if "." in name else f"commanding_sensors.examples.{name}"
+    )
     experiment = getattr(module, "EXPERIMENT", None)
     if not isinstance(experiment, runner.Experiment):
         raise ValueError(f"--experiment: {name!r} defines no EXPERIMENT")
@@ -81,6 +83,7 @@ async def serve_experiment(
     on_ready: OnReady | None = None,
     react_timeout: float = 0.05,
     default_hold: float = 0.0,
+    model: str | Path | None = None,
 ) -> runner.RunResult | None:
     """Run ``experiment`` with its server on Zenoh; its result (``None`` if not
     ``trace``: a long serve keeps no records).  ``on_ready(bridge)`` is awaited
@@ -88,33 +91,28 @@ async def serve_experiment(
     clients).  On a virtual-time loop the run is in lockstep with its remote
     reactors (see :mod:`commanding_sensors.remote.bridge`).  ``default_hold``: the
     server's control hold (s) for every client, local or remote, connected without
-    one (0: the paper's rule)."""
+    one (0: the paper's rule).  ``robot`` and ``model`` as the runner takes them."""
     from ..remote import ServeBridge
 
     world = World.from_toml(experiment.world)
     duration = experiment.duration if duration is None else duration
-    kind, port, baud = runner.parse_robot(robot)
+    kind = runner.parse_robot(robot)[0]
+    model = runner.default_model(robot) if model is None else model
+    description = load_description(model)
     realtime = not clock.is_virtual()
-    sim = SimulatedRobot(
-        world, seed=seed, realtime=realtime, config=SimConfig(sonar=SonarConfig(noise=0.01))
-    )
+    sim = SimulatedRobot(world, seed=seed, realtime=realtime, description=description)
     start = world.start
     if kind == "sim" and any(experiment.start_jitter):
         start = runner.jittered(world.start, seed, experiment.start_jitter)
         sim.place(*start)
-    low_level: Robot = sim
-    if kind == "serial":
-        from ..serial import SerialRobot
-
-        assert port is not None
-        low_level = SerialRobot(port, baud)
+    low_level = runner.open_robot(robot, sim, description)
     tracing = TracingRobot(low_level) if trace else None
     records: list[ServerRecord] = []
     loop = asyncio.get_running_loop()
     roster: list[ClientEntry] = []
     reason = "duration"
     async with contextlib.AsyncExitStack() as stack:
-        await stack.enter_async_context(sim if kind == "sim" else low_level)  # type: ignore[arg-type]
+        await stack.enter_async_context(low_level)
         tasks = await stack.enter_async_context(asyncio.TaskGroup())
         server = await stack.enter_async_context(
             Server(tracing or low_level, seed=seed, default_hold=default_hold)
@@ -126,7 +124,7 @@ async def serve_experiment(
                 server,
                 prefix=prefix,
                 settings=settings,
-                robot_name="sim" if kind == "sim" else "serial",
+                robot_name="sim" if kind == "sim" else kind,
                 react_timeout=react_timeout,
             )
         )
@@ -135,7 +133,7 @@ async def serve_experiment(
         started_wall, started = time.perf_counter(), loop.time()
         hub = await stack.enter_async_context(SensorHub(server))
         bridge.serve_frames(hub)
-        reactors = list(experiment.clients(world)) if local_clients else []
+        reactors = list(runner._clients(experiment, world, description)) if local_clients else []
         for reactor in reactors:
             hub.attach(reactor)
         roster = [
@@ -155,10 +153,27 @@ async def serve_experiment(
                     break
     if tracing is None:
         return None
-    return runner._result(
-        experiment, seed, robot, world, start, roster, sim, tracing, records, reason,
-        started, started_wall, duration, realtime, True,
+    stream = runner.TraceStream(sim.telemetry if kind == "sim" else None, tracing, records)
+    stream.drain()  # every record, in time order
+    header = TraceHeader(
+        experiment=experiment.name,
+        seed=seed,
+        robot=robot,
+        world=world.spec,
+        clients=tuple(roster),
+        config={"duration": duration, "realtime": realtime, "sonar_noise": True,
+                "start": list(start), "model": str(model)},
     )  # fmt: skip
+    result = runner.RunResult(
+        experiment=experiment,
+        seed=seed,
+        world=world,
+        trace=Trace(header, stream.kept, end=TraceEnd(time=loop.time(), reason=reason)),
+        sim_seconds=loop.time() - started,
+        wall_seconds=time.perf_counter() - started_wall,
+    )
+    result.failures = experiment.check(result)
+    return result
 
 
 # ---------------------------------------------------------------------- command line
@@ -197,13 +212,24 @@ def _zenoh_options(parser: argparse.ArgumentParser, *, listen: bool) -> None:
     )
 
 
-def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def add_commands(commands: argparse._SubParsersAction[runner.Parser]) -> None:
     """Add ``serve`` and ``watch`` to the package's command line."""
     sv = commands.add_parser("serve", help="run a server with its robot on Zenoh")
     what = sv.add_mutually_exclusive_group(required=True)
     what.add_argument("--experiment", help="an experiment of examples/ (experiment1, ...)")
     what.add_argument("--world", type=Path, help="a world file: remote clients only")
-    sv.add_argument("--robot", default="sim", help="sim (default) or serial:PORT[@BAUD]")
+    sv.add_argument(
+        "--robot",
+        type=runner.robot_spec,
+        default="sim",
+        help="sim (default), serial:PORT[@BAUD], pioneer:PORT[@BAUD] or pioneer:tcp://HOST:PORT",
+    )
+    sv.add_argument(
+        "--model",
+        type=runner.model_spec,
+        default=None,
+        help="the robot: labmate (default; p3dx with --robot pioneer:...), p3dx or a TOML file",
+    )
     sv.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     sv.add_argument("--duration", type=runner.positive_seconds, default=None, help="robot s")
     sv.add_argument("--prefix", default=None, help="key prefix (default commanding_sensors/sim)")
@@ -291,10 +317,11 @@ def serve_main(args: argparse.Namespace) -> int:
                 trace=args.world is None,
                 on_ready=ready,
                 default_hold=args.default_hold,
+                model=args.model,
             ),
             realtime=realtime,
         )
-    except (RemoteError, RobotError, WorldError) as error:
+    except (RemoteError, RobotError, WorldError, DescriptionError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
