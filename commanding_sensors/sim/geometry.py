@@ -16,6 +16,7 @@ against fifty segments is a handful of numpy calls.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -272,10 +273,16 @@ def _cast(rays: Rays, cand: Candidates, denoms: bool) -> tuple[FloatArray, IntAr
         return np.full(count, np.inf), np.zeros(count, dtype=np.intp), np.ones(count)
     t, denom = _penalised(rays, cand)
     hit = t.view(np.uint64).argmin(axis=1)
-    rows = np.arange(count)
-    best = t[rows, hit]
+    at = hit + _row_starts(count, len(cand.index))  # where each hit is in t and denom
+    best = t.take(at)
     best[best.view(np.uint64) > rays.limit] = np.inf  # behind, penalised or too far
-    return best, cand.index[hit], denom[rows, hit] if denoms else _EMPTY
+    return best, cand.index.take(hit), denom.take(at) if denoms else _EMPTY
+
+
+@functools.lru_cache(maxsize=256)
+def _row_starts(rows: int, columns: int) -> IntArray:
+    """Where each row of a ``(rows, columns)`` array starts in the flattened array."""
+    return np.arange(rows) * columns
 
 
 _EMPTY = np.zeros(0)
@@ -312,27 +319,62 @@ def pose_matrix(x: float, y: float, heading: float) -> FloatArray:
     frame, times this, is the same ray's row in the world (turned by the heading,
     moved to ``(x, y)``; ``cross(d, o)`` follows, being linear in ``o`` for a given
     ``d``).  The one pose transform of every cast."""
-    e = complex(math.cos(heading), -math.sin(heading))
-    z = complex(x, y) * e
-    features = np.array([e.real, e.imag, x, y, z.real, z.imag])
-    return (features @ _POSE_SELECT + _POSE_ONES).reshape(6, 6)
+    return pose_matrices_of(np.array(pose_features(x, y, heading)), _POSE_TAKE).reshape(6, 6)
 
 
 def pose_matrices(poses: FloatArray) -> FloatArray:
     """:func:`pose_matrix` of each pose ``(K, 3)``, as ``(K, 6, 6)``."""
-    features = np.empty((len(poses), 3), dtype=np.complex128)
+    features = pose_features_of(poses, np.empty((len(poses), POSE_FEATURES)))
+    return pose_matrices_of(features, _pose_takes(len(poses))).reshape(-1, 6, 6)
+
+
+@functools.cache
+def _pose_takes(count: int) -> IntArray:
+    """The gather of :func:`pose_matrices_of` for ``count`` poses' features."""
+    return _POSE_TAKE + POSE_FEATURES * np.arange(count)[:, None]
+
+
+POSE_FEATURES = 8
+"""How many numbers a pose matrix is made of (see :func:`_pose_layout`)."""
+
+
+def pose_features(x: float, y: float, heading: float) -> list[float]:
+    """What :func:`pose_matrix` is made of: ``[cos, -sin, x, y, Re z, Im z, 0, 1]``
+    with ``z = (x + i y) e^(-i heading)``."""
+    e = complex(math.cos(heading), -math.sin(heading))
+    z = complex(x, y) * e
+    return [e.real, e.imag, x, y, z.real, z.imag, 0.0, 1.0]
+
+
+def pose_features_of(poses: FloatArray, out: FloatArray) -> FloatArray:
+    """:func:`pose_features` of each pose ``(K, 3)``, into ``out`` (``(K, 8)``)."""
+    features = out.view(np.complex128)  # (K, 4): e, x + i y, z, 0 + 1i
     e, p, z = features[:, 0], features[:, 1], features[:, 2]
     np.exp(-1j * poses[:, 2], out=e)
     p.real, p.imag = poses[:, 0], poses[:, 1]
     np.multiply(p, e, out=z)
-    return (features.view(np.float64) @ _POSE_SELECT + _POSE_ONES).reshape(-1, 6, 6)
+    features[:, 3] = 1j
+    return out
 
 
-def _pose_layout() -> tuple[FloatArray, FloatArray]:
-    """The pose matrix as a linear map of the pose's features ``[cos, -sin, x, y,
-    Re z, Im z]`` with ``z = (x + i y) e^(-i heading)``, plus constant ones."""
-    select, ones = np.zeros((6, 6, 6)), np.zeros((6, 6))
-    cos, minus_sin, x, y, re_z, im_z = range(6)
+def pose_matrices_of(features: FloatArray, take: IntArray) -> FloatArray:
+    """The pose matrices, flattened, whose entries are ``features.flat[take]`` (each
+    index in ``take`` is a feature's position in the flattened ``features``, plus
+    :func:`_pose_layout`'s table for its entry), signed.  Each entry is one signed
+    feature (``+ 0.0``: no ``-0.0``, as in a matrix product's sum), so this is
+    exactly the matrix product of the features with a table of signs."""
+    matrices = features.take(take)
+    matrices *= _POSE_SIGN
+    matrices += 0.0
+    return matrices
+
+
+def _pose_layout() -> tuple[IntArray, FloatArray]:
+    """The pose matrix as a table of the pose's features ``[cos, -sin, x, y, Re z, Im
+    z, 0, 1]`` with ``z = (x + i y) e^(-i heading)``: entry ``k`` of the flattened
+    matrix is feature ``table[k]`` times ``signs[k]``."""
+    table, signs = np.full((6, 6), 6, dtype=np.intp), np.ones((6, 6))
+    cos, minus_sin, x, y, re_z, im_z, _, one = range(8)
     # rows: ox, oy, dx, dy, cross(d, o), 1 in the robot frame; columns: in the world
     for row, col, feature, sign in [
         (0, 0, cos, 1), (0, 1, minus_sin, -1), (1, 0, minus_sin, 1), (1, 1, cos, 1),
@@ -340,13 +382,18 @@ def _pose_layout() -> tuple[FloatArray, FloatArray]:
         (2, 2, cos, 1), (2, 3, minus_sin, -1), (3, 2, minus_sin, 1), (3, 3, cos, 1),  # d' = R d
         # cross(d', o') = cross(d, o) + cross(R d, (x, y))
         (2, 4, im_z, 1), (3, 4, re_z, -1),
+        (4, 4, one, 1), (5, 5, one, 1),
     ]:  # fmt: skip
-        select[feature, row, col] = sign
-    ones[4, 4] = ones[5, 5] = 1.0
-    return select.reshape(6, 36), ones.reshape(36)
+        table[row, col], signs[row, col] = feature, sign
+    return table.reshape(36), signs.reshape(36)
 
 
-_POSE_SELECT, _POSE_ONES = _pose_layout()
+_POSE_TAKE, _POSE_SIGN = _pose_layout()
+
+
+def pose_take() -> IntArray:
+    """Which of :func:`pose_features` each entry of the flattened pose matrix is."""
+    return _POSE_TAKE
 
 
 def rectangle(length: float, width: float) -> FloatArray:

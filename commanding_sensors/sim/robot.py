@@ -84,7 +84,7 @@ from .geometry import (
     point_segment_distance,
     segment_distance,
 )
-from .kinematics import DriveConfig, approach, arc, wrap
+from .kinematics import DriveConfig, approach, arc, arc_wrapped, wrap
 from .sensors import BumperConfig, InfraredConfig, Sensors, SonarConfig
 from .telemetry import (
     CollisionRecord,
@@ -190,6 +190,7 @@ class SimulatedRobot:
         self._contact_bumper: int | None = None
         self._epoch: float | None = None
         self._steps = 0
+        self._dt = self.config.dt
         self._sample_every = max(1, round(self.config.telemetry_period / self.config.dt))
         # per step: the speed changes allowed, and (for the last speeds stepped at)
         # the true speeds and how far a point of the body can move
@@ -513,7 +514,7 @@ class SimulatedRobot:
         self._step()
 
     def _step(self) -> None:
-        drive, dt = self.drive, self.config.dt
+        drive, dt = self.drive, self._dt
         if self._turn_dir:
             w_goal = self._turn_dir * min(
                 drive.turn_rate, math.sqrt(2 * drive.max_angular_accel * self._turn_left)
@@ -538,13 +539,17 @@ class SimulatedRobot:
                 self._reach = (abs(vt) + abs(wt) * self.sensors.radius) * dt
             vt, wt = self._true_speeds
             new = arc(self._true, vt, wt, dt)
-            walls = self._walls_touched(new, self._reach)
+            # (the slack test of _walls_touched first, inline: it usually skips)
+            slack = self._slack - self._reach
+            if slack > _SLACK_FLOOR:
+                self._slack, walls = slack, _NO_WALLS
+            else:
+                walls = self._walls_touched(new, self._reach)
             if len(walls):
                 self._contact(walls)
             else:
                 self._true = Pose(new.x, new.y, wrap(new.heading))
-                odo = arc(self._odo, v, w, dt)
-                self._odo = Pose(odo.x, odo.y, wrap(odo.heading))
+                self._odo = arc_wrapped(self._odo, v, w, dt)
                 self._v, self._w = v, w
                 self._blocked = False
                 if self._turn_dir and self._turn_dir * w > 0:
@@ -555,7 +560,7 @@ class SimulatedRobot:
                         self._v_cmd, self._w_cmd = self._resume, 0.0
         else:
             self._v = self._w = 0.0
-        self._history.append((self._time(), self._true))
+        self._history.append(((self._epoch or 0.0) + self._steps * dt, self._true))
         if self._steps % self._sample_every == 0:
             self._sample()
 

@@ -32,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..body import to_world
 from ..description import RobotDescription, Sensor
 from .geometry import (
+    POSE_FEATURES,
     Candidates,
     FloatArray,
     Rays,
@@ -40,8 +41,12 @@ from .geometry import (
     cast_banded,
     cast_distance,
     outline_distance,
+    pose_features,
+    pose_features_of,
     pose_matrices,
+    pose_matrices_of,
     pose_matrix,
+    pose_take,
 )
 from .kinematics import DriveConfig
 
@@ -165,6 +170,7 @@ class Sensors:
         halves = _per_sensor(sonars, "half_cone", sonar.half_width_deg)
         spread = _spreads(halves, sonar.rays_per_cone)
         self._sonar_n = spread.shape[1]
+        self._sonar_starts = np.arange(self.sonar_count) * self._sonar_n  # each cone's first ray
         self._sonar_min = _per_sensor(sonars, "min_range", sonar.min_range)
         self._sonar_max = _per_sensor(sonars, "max_range", sonar.max_range)
         self._sonar_noise = _per_sensor(sonars, "noise", sonar.noise)
@@ -206,6 +212,13 @@ class Sensors:
         ir_longest = float(self._ir_max.max()) if self._ir_count else 0.0
         self._ir_reach = self.radius + ir_longest + 0.1
         self._ring_and_ir_tmax = np.concatenate([self._sonar_rays.tmax, self._ir_rays.tmax])
+        # (a group of one ray would be a matrix-vector product, whose rounding
+        # differs from a matrix product's: then the two are placed apart)
+        self._ring_and_ir = (
+            _RingAndInfrared(self._sonar_rays, self._ir_rays, self._sonar_n)
+            if self._sonar_n >= 2 and self._ir_count and self.sonar_count
+            else None
+        )
         # The bumper probes, bumper major.
         origins_b: list[tuple[float, float]] = []
         dirs_b: list[tuple[float, float]] = []
@@ -247,17 +260,22 @@ class Sensors:
     ) -> tuple[FloatArray, FloatArray | None]:
         if not self.sonar_count:
             return np.zeros(0), None
-        rays = self._sonar_rays.at_poses(poses)
         x0, y0 = float(poses[0, 0]), float(poses[0, 1])
         fused = (
             pose is not None
             and self._ir_count > 0
             and math.hypot(pose[0] - x0, pose[1] - y0) <= (_NEAR_BAND - self._ir_reach)
         )
-        if fused:
+        if fused and self._ring_and_ir is not None:
+            assert pose is not None
+            rays = self._ring_and_ir.at_poses(poses, pose)
+        elif fused:
             assert pose is not None
             infrared = self._ir_rays.at_pose(*pose)
+            rays = self._sonar_rays.at_poses(poses)
             rays = Rays(np.concatenate([rays.rows, infrared.rows]), self._ring_and_ir_tmax)
+        else:
+            rays = self._sonar_rays.at_poses(poses)
         near = self.grid.near(x0, y0, _NEAR_BAND)
         far = self.grid.near(x0, y0, self._sonar_reach)
         t, hit, denom = cast_banded(rays, near, far, self._sonar_settled)
@@ -267,7 +285,7 @@ class Sensors:
         if self.sonar.specular and len(far):
             np.abs(denom, out=denom)
             t[denom < self._specular_below[hit]] = np.inf
-        ranges: FloatArray = t.reshape(self.sonar_count, self._sonar_n).min(axis=1)
+        ranges: FloatArray = np.minimum.reduceat(t, self._sonar_starts)
         if rng is not None:
             draws = rng.standard_normal(self.sonar_count)
             if self._sonar_noisy:
@@ -382,3 +400,41 @@ class _LocalRays:
         placed at ``poses[k]``."""
         groups = self.rows.reshape(len(poses), -1, 6)
         return Rays(np.matmul(groups, pose_matrices(poses)).reshape(-1, 6), self.tmax)
+
+
+class _RingAndInfrared:
+    """The ring's rays and the infrared's placed in one stacked matrix product: each
+    sonar's group of rays at the pose it fired from, the infrared's (padded to whole
+    groups) at the reading's pose.  The rows are exactly those of
+    :meth:`_LocalRays.at_poses` and :meth:`_LocalRays.at_pose` joined (each a BLAS
+    matrix product of at least two rows by a pose matrix, as there), built with no
+    joining and no allocation but the pose features."""
+
+    __slots__ = ("_count", "_features", "_local", "_out", "_take", "tmax")
+
+    def __init__(self, sonar: _LocalRays, infrared: _LocalRays, per_group: int) -> None:
+        sonar_rays, infrared_rays = len(sonar.tmax), len(infrared.tmax)
+        sonars = sonar_rays // per_group
+        infrared_groups = -(-infrared_rays // per_group)
+        groups = sonars + infrared_groups
+        self._count = sonar_rays + infrared_rays
+        local = np.zeros((groups * per_group, 6))
+        local[:sonar_rays] = sonar.rows
+        local[sonar_rays : self._count] = infrared.rows
+        self._local = local.reshape(groups, per_group, 6)
+        self._out = np.empty_like(self._local)
+        # features of the sonars' poses, then the infrared's; group g's matrix is
+        # gathered from its pose's row
+        self._features = np.zeros((sonars + 1, POSE_FEATURES))
+        pose_of_group = np.minimum(np.arange(groups), sonars)
+        self._take = pose_of_group[:, None] * POSE_FEATURES + pose_take()[None, :]
+        self.tmax = np.concatenate([sonar.tmax, infrared.tmax])
+
+    def at_poses(self, poses: FloatArray, pose: tuple[float, float, float]) -> Rays:
+        """Sonar ``k``'s rays at ``poses[k]``, then the infrared's at ``pose``."""
+        features = self._features
+        pose_features_of(poses, features[:-1])
+        features[-1] = pose_features(*pose)
+        matrices = pose_matrices_of(features, self._take).reshape(-1, 6, 6)
+        np.matmul(self._local, matrices, out=self._out)
+        return Rays(self._out.reshape(-1, 6)[: self._count], self.tmax)
