@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from commanding_sensors import sonar_angles
+from commanding_sensors.description import load_description
 from commanding_sensors.sim import SimConfig, SimulatedRobot, SonarConfig, World, WorldError
-from commanding_sensors.sim.geometry import Rays, pose_matrices, pose_matrix
+from commanding_sensors.sim.geometry import FloatArray, Rays, pose_matrices, pose_matrix
 
 WORLDS = Path(__file__).resolve().parent.parent / "examples" / "worlds"
 
@@ -212,3 +213,60 @@ def test_the_pose_matrix_places_rays_as_plain_trigonometry_does() -> None:
         want = Rays.of(world_o, world_d, np.ones(7)).rows
         assert np.allclose(local @ pose_matrix(x, y, heading), want, rtol=0, atol=1e-12)
         assert np.allclose(local @ batched, want, rtol=0, atol=1e-12)
+
+
+def _poses_with_edge_cases(rng: np.random.Generator, count: int) -> FloatArray:
+    """Random poses, and some with whole coordinates, heading 0, a right angle, -0.0."""
+    poses = np.column_stack([rng.uniform(-50, 50, (count, 2)), rng.uniform(-7, 7, count)])
+    poses[: count // 8] = np.round(poses[: count // 8])
+    poses[count // 8 : count // 4, 2] = 0.0
+    poses[count // 4 : count // 4 + 5, 2] = math.pi / 2
+    poses[-3:] = -0.0
+    return poses
+
+
+def test_the_pose_matrix_is_exactly_its_features_times_a_table_of_signs() -> None:
+    """The gather that builds pose matrices gives, bit for bit, the matrix product of
+    the features ``[cos, -sin, x, y, Re z, Im z]`` with the table that places each
+    one (with its sign), plus the constant ones: the formulation it replaced."""
+    select, ones = np.zeros((6, 6, 6)), np.zeros((6, 6))
+    for feature, row, col, sign in [
+        (0, 0, 0, 1), (1, 0, 1, -1), (1, 1, 0, 1), (0, 1, 1, 1), (2, 5, 0, 1), (3, 5, 1, 1),
+        (0, 2, 2, 1), (1, 2, 3, -1), (1, 3, 2, 1), (0, 3, 3, 1), (5, 2, 4, 1), (4, 3, 4, -1),
+    ]:  # fmt: skip
+        select[feature, row, col] = sign
+    ones[4, 4] = ones[5, 5] = 1.0
+    poses = _poses_with_edge_cases(np.random.default_rng(6), 400)
+    batched = pose_matrices(poses)
+    for (x, y, heading), matrix in zip(poses, batched, strict=True):
+        e = complex(math.cos(heading), -math.sin(heading))
+        z = complex(x, y) * e
+        features = np.array([e.real, e.imag, x, y, z.real, z.imag])
+        want = (features @ select.reshape(6, 36) + ones.reshape(36)).reshape(6, 6)
+        assert pose_matrix(x, y, heading).tobytes() == want.tobytes()
+        assert matrix.tobytes() == want.tobytes()
+
+
+@pytest.mark.parametrize("model", ["labmate", "p3dx"])
+def test_the_ring_and_the_infrared_placed_together_are_the_rays_placed_apart(
+    model: str,
+) -> None:
+    """One stacked product places the ring (each sonar at its own pose) and the
+    infrared (at the reading's pose): bit for bit what placing them apart gives."""
+    robot = SimulatedRobot(building(3, 2), description=load_description(model))
+    sensors = robot.sensors
+    together = sensors._ring_and_ir
+    if together is None:  # a robot without infrared: nothing to place together
+        assert not sensors.infrared_count
+        return
+    rng = np.random.default_rng(7)
+    for pose in _poses_with_edge_cases(rng, 64):
+        poses = pose + rng.uniform(-0.2, 0.2, (sensors.sonar_count, 3))
+        if pose[2] == 0.0:
+            poses[:] = pose  # a robot at rest: every sonar fires from one pose
+        x, y, heading = pose.tolist()
+        got = together.at_poses(poses, (x, y, heading))
+        ring = sensors._sonar_rays.at_poses(poses).rows
+        infrared = sensors._ir_rays.at_pose(x, y, heading).rows
+        assert got.rows.tobytes() == np.concatenate([ring, infrared]).tobytes()
+        assert got.tmax.tolist() == sensors._ring_and_ir_tmax.tolist()

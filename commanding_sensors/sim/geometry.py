@@ -324,7 +324,9 @@ def pose_matrix(x: float, y: float, heading: float) -> FloatArray:
 
 def pose_matrices(poses: FloatArray) -> FloatArray:
     """:func:`pose_matrix` of each pose ``(K, 3)``, as ``(K, 6, 6)``."""
-    features = pose_features_of(poses, np.empty((len(poses), POSE_FEATURES)))
+    features = np.empty((len(poses), POSE_FEATURES))
+    features[:, 6:] = 0.0, 1.0
+    pose_features_of(poses, features)
     return pose_matrices_of(features, _pose_takes(len(poses))).reshape(-1, 6, 6)
 
 
@@ -347,13 +349,13 @@ def pose_features(x: float, y: float, heading: float) -> list[float]:
 
 
 def pose_features_of(poses: FloatArray, out: FloatArray) -> FloatArray:
-    """:func:`pose_features` of each pose ``(K, 3)``, into ``out`` (``(K, 8)``)."""
+    """:func:`pose_features` of each pose ``(K, 3)``, into ``out`` (``(K, 8)``, whose
+    last two columns the caller has set to 0 and 1 once)."""
     features = out.view(np.complex128)  # (K, 4): e, x + i y, z, 0 + 1i
     e, p, z = features[:, 0], features[:, 1], features[:, 2]
     np.exp(-1j * poses[:, 2], out=e)
     p.real, p.imag = poses[:, 0], poses[:, 1]
     np.multiply(p, e, out=z)
-    features[:, 3] = 1j
     return out
 
 

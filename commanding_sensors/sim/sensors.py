@@ -426,6 +426,7 @@ class _RingAndInfrared:
         # features of the sonars' poses, then the infrared's; group g's matrix is
         # gathered from its pose's row
         self._features = np.zeros((sonars + 1, POSE_FEATURES))
+        self._features[:, 7] = 1.0  # (the constant features: 0 and 1)
         pose_of_group = np.minimum(np.arange(groups), sonars)
         self._take = pose_of_group[:, None] * POSE_FEATURES + pose_take()[None, :]
         self.tmax = np.concatenate([sonar.tmax, infrared.tmax])
