@@ -8,7 +8,9 @@ plain numpy expression casting 120 rays against every segment of the world (no
 grid, no culling), measured in the same run, so the ratio means the same on any
 machine.  Single thread.  The two worlds are the same floor plan at the same
 density, one of about 50 segments and one of about 500: a grid of 5 x 5 m rooms
-with a box in each, the robot driving a circle in one room.  Prints one JSON line.
+with a box in each, the robot driving a circle in one room.  As a detail it also
+reports the physics step alone (``physics_us_*``: kinematics and contact), which the
+ratio includes.  Prints one JSON line.
 
     python -m benchmarks.simulator
 """
@@ -109,10 +111,26 @@ def step_seconds(world: World, steps: int) -> float:
     return elapsed
 
 
+def physics_seconds(world: World, steps: int) -> float:
+    """The physics step alone (kinematics and contact), on the same circle: a detail
+    of the full step, not part of the ratio."""
+    robot = SimulatedRobot(world, seed=1)
+    robot._v_cmd, robot._w_cmd = 0.4, 0.8
+    for _ in range(200):
+        robot.step()
+    return seconds_per_call(robot.step, steps)
+
+
 def measure(world: World, steps: int) -> dict[str, float]:
     step = step_seconds(world, steps)
     baseline = baseline_seconds(world, steps)
-    return {"step_us": step * 1e6, "baseline_us": baseline * 1e6, "ratio": step / baseline}
+    physics = physics_seconds(world, steps)
+    return {
+        "step_us": step * 1e6,
+        "baseline_us": baseline * 1e6,
+        "ratio": step / baseline,
+        "physics_us": physics * 1e6,
+    }
 
 
 def main(steps: int = 3000) -> None:
@@ -127,10 +145,12 @@ def main(steps: int = 3000) -> None:
                 "step_us_small": round(at_small["step_us"], 1),
                 "baseline_us_small": round(at_small["baseline_us"], 1),
                 "ratio_small": round(at_small["ratio"], 3),
+                "physics_us_small": round(at_small["physics_us"], 1),
                 "segments_large": len(large.segments),
                 "step_us_large": round(at_large["step_us"], 1),
                 "baseline_us_large": round(at_large["baseline_us"], 1),
                 "ratio_large": round(at_large["ratio"], 3),
+                "physics_us_large": round(at_large["physics_us"], 1),
             }
         )
     )

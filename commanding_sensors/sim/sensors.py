@@ -410,32 +410,35 @@ class _RingAndInfrared:
     matrix product of at least two rows by a pose matrix, as there), built with no
     joining and no allocation but the pose features."""
 
-    __slots__ = ("_count", "_features", "_local", "_out", "_take", "tmax")
+    __slots__ = ("_features", "_local", "_out", "_rays", "_take")
 
     def __init__(self, sonar: _LocalRays, infrared: _LocalRays, per_group: int) -> None:
         sonar_rays, infrared_rays = len(sonar.tmax), len(infrared.tmax)
         sonars = sonar_rays // per_group
         infrared_groups = -(-infrared_rays // per_group)
         groups = sonars + infrared_groups
-        self._count = sonar_rays + infrared_rays
+        count = sonar_rays + infrared_rays
         local = np.zeros((groups * per_group, 6))
         local[:sonar_rays] = sonar.rows
-        local[sonar_rays : self._count] = infrared.rows
+        local[sonar_rays:count] = infrared.rows
         self._local = local.reshape(groups, per_group, 6)
         self._out = np.empty_like(self._local)
+        # the rays returned: rows in the product's output (but the padding)
+        tmax = np.concatenate([sonar.tmax, infrared.tmax])
+        self._rays = Rays(self._out.reshape(-1, 6)[:count], tmax)
         # features of the sonars' poses, then the infrared's; group g's matrix is
         # gathered from its pose's row
         self._features = np.zeros((sonars + 1, POSE_FEATURES))
         self._features[:, 7] = 1.0  # (the constant features: 0 and 1)
         pose_of_group = np.minimum(np.arange(groups), sonars)
         self._take = pose_of_group[:, None] * POSE_FEATURES + pose_take()[None, :]
-        self.tmax = np.concatenate([sonar.tmax, infrared.tmax])
 
     def at_poses(self, poses: FloatArray, pose: tuple[float, float, float]) -> Rays:
-        """Sonar ``k``'s rays at ``poses[k]``, then the infrared's at ``pose``."""
+        """Sonar ``k``'s rays at ``poses[k]``, then the infrared's at ``pose`` (valid
+        until the next call: the rows are rewritten in place)."""
         features = self._features
         pose_features_of(poses, features[:-1])
         features[-1] = pose_features(*pose)
         matrices = pose_matrices_of(features, self._take).reshape(-1, 6, 6)
         np.matmul(self._local, matrices, out=self._out)
-        return Rays(self._out.reshape(-1, 6)[: self._count], self.tmax)
+        return self._rays
