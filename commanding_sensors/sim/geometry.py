@@ -330,7 +330,7 @@ def pose_matrices(poses: FloatArray) -> FloatArray:
     return pose_matrices_of(features, _pose_takes(len(poses))).reshape(-1, 6, 6)
 
 
-@functools.cache
+@functools.lru_cache(maxsize=64)
 def _pose_takes(count: int) -> IntArray:
     """The gather of :func:`pose_matrices_of` for ``count`` poses' features."""
     return _POSE_TAKE + POSE_FEATURES * np.arange(count)[:, None]
