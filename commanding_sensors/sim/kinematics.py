@@ -84,19 +84,6 @@ def arc(pose: Pose, linear: float, angular: float, dt: float) -> Pose:
     return Pose(x + r * (math.sin(th2) - math.sin(th)), y - r * (math.cos(th2) - math.cos(th)), th2)
 
 
-def arc_wrapped(pose: Pose, linear: float, angular: float, dt: float) -> Pose:
-    """:func:`arc`, its heading wrapped (:func:`wrap`): the same arithmetic, one
-    tuple fewer (the physics step's hot path)."""
-    x, y, th = pose
-    if abs(angular) < 1e-12:
-        return Pose(x + linear * dt * math.cos(th), y + linear * dt * math.sin(th), wrap(th))
-    r = linear / angular
-    th2 = th + angular * dt
-    return Pose(
-        x + r * (math.sin(th2) - math.sin(th)), y - r * (math.cos(th2) - math.cos(th)), wrap(th2)
-    )
-
-
 def approach(current: float, target: float, max_step: float) -> float:
     """``current`` moved towards ``target`` by at most ``max_step``."""
     if target > current:

@@ -84,7 +84,7 @@ from .geometry import (
     point_segment_distance,
     segment_distance,
 )
-from .kinematics import DriveConfig, approach, arc, arc_wrapped, wrap
+from .kinematics import DriveConfig, approach, arc, wrap
 from .sensors import BumperConfig, InfraredConfig, Sensors, SonarConfig
 from .telemetry import (
     CollisionRecord,
@@ -549,7 +549,8 @@ class SimulatedRobot:
                 self._contact(walls)
             else:
                 self._true = Pose(new.x, new.y, wrap(new.heading))
-                self._odo = arc_wrapped(self._odo, v, w, dt)
+                odo = arc(self._odo, v, w, dt)
+                self._odo = Pose(odo.x, odo.y, wrap(odo.heading))
                 self._v, self._w = v, w
                 self._blocked = False
                 if self._turn_dir and self._turn_dir * w > 0:
