@@ -591,7 +591,7 @@ async def run(
             server = await stack.enter_async_context(Server(tracing, seed=seed))
             tasks.create_task(_collect(server.subscribe(), records), name="trace-collector")
             hub = await stack.enter_async_context(SensorHub(server))
-            reactors = [*_clients(experiment, world, description)]
+            reactors = [*experiment_clients(experiment, world, description)]
             chosen: list[tuple[Reactor, int | None]] = [(r, None) for r in reactors]
             for reactor, priority in [*chosen, *extra]:
                 client = hub.attach(reactor, priority=priority).client
@@ -651,7 +651,7 @@ class RunError(CommandingSensorsError, ValueError):
     """A run's option is out of range (named, with the value)."""
 
 
-def _clients(
+def experiment_clients(
     experiment: Experiment, world: World, description: RobotDescription
 ) -> Sequence[Reactor]:
     """The experiment's reactors for this robot (see :class:`Experiment`)."""
@@ -932,7 +932,7 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
         world = load_world(args.world) if args.world is not None else None
         if world is not None:
             try:  # the experiment's clients may need something of the world (a goal)
-                _clients(experiment, world, description)
+                experiment_clients(experiment, world, description)
             except ValueError as error:
                 raise RunFileError(str(error)) from None
         extra = [client_from_words(words, world, description) for words in args.client]

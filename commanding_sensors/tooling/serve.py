@@ -53,9 +53,7 @@ OnReady = Callable[["ServeBridge"], Awaitable[None]]
 
 def load_experiment(name: str) -> runner.Experiment:
     """``experiment1`` (one of ``examples/``) or a module path with an ``EXPERIMENT``."""
-    module = importlib.import_module(
-        name if "." in name else f"commanding_sensors.examples.{name}"
-    )
+    module = importlib.import_module(name if "." in name else f"commanding_sensors.examples.{name}")
     experiment = getattr(module, "EXPERIMENT", None)
     if not isinstance(experiment, runner.Experiment):
         raise ValueError(f"--experiment: {name!r} defines no EXPERIMENT")
@@ -133,7 +131,9 @@ async def serve_experiment(
         started_wall, started = time.perf_counter(), loop.time()
         hub = await stack.enter_async_context(SensorHub(server))
         bridge.serve_frames(hub)
-        reactors = list(runner._clients(experiment, world, description)) if local_clients else []
+        reactors = (
+            list(runner.experiment_clients(experiment, world, description)) if local_clients else []
+        )
         for reactor in reactors:
             hub.attach(reactor)
         roster = [
