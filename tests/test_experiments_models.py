@@ -17,8 +17,6 @@ EXPERIMENTS: dict[str, Experiment] = {
 }
 SEEDS = {"labmate": range(1, 5), "p3dx": range(1, 21)}
 KNOWN_FAILURES = {
-    ("p3dx", "experiment1", 6): "drifts off the centre line after the narrow part and "
-    "meets the cross wall beside the doorway",
     ("p3dx", "experiment2", 2): "Table 1 backs off a wall met square on (both sides close "
     "with the front) while the navigator drives it back; the turn away then clips it",
 }

@@ -46,6 +46,10 @@ CHECKED_BY_PARSING = {
     "benchmarks.": "minutes each on an idle machine; CI runs them",
     "commanding_sensors.emulator": "serves a port until stopped: run below, with the next",
     "--robot serial:": "needs the emulator's port: run below, shortened to 3 s",
+    "--robot pioneer:": "needs a Pioneer (or its emulator: tests/test_pioneer_experiments.py)",
+    "commanding_sensors serve": "serves until its remote clients come: tests/test_remote*.py",
+    "commanding_sensors watch": "a live view until Ctrl-C: tests/test_remote.py draws it",
+    "examples.remote_client": "needs a server: tests/test_remote_processes.py runs it",
 }
 """Commands checked by parsing only (their module exists and takes ``--help``, or
 their options parse), and why; every other command is run as written."""
@@ -107,7 +111,9 @@ def test_a_readme_command_works(command: str, workdir: Path) -> None:
         argv = [argv[0], "-m", module, "--help"]  # the module exists and parses
     done = subprocess.run(argv, cwd=workdir, capture_output=True, text=True, timeout=600)
     assert done.returncode in (0, 1), f"{command}: {done.stderr}"  # 1: a run that failed
-    if reason is None and ("examples." in command or " run " in command):
+    if reason is None and "examples.streams" in command:
+        assert "hold 0.3 s:" in done.stdout and "switched 2 times" in done.stdout, done.stdout
+    elif reason is None and ("examples." in command or " run " in command):
         assert "result: success" in done.stdout, done.stdout
 
 
