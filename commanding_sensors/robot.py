@@ -153,6 +153,17 @@ def _out_of_limits(name: CommandName, field: str, value: float, limit: str) -> N
     raise CommandOutOfLimits(f"{name} {field} = {value!r}: this robot takes {limit}")
 
 
+class LinkState(StrEnum):
+    """The state of a driver's link to a real robot (any of the drivers)."""
+
+    CONNECTING = "connecting"
+    """Opening the port or waiting for the robot's first answer."""
+    UP = "up"
+    DOWN = "down"
+    """The port failed, the robot stopped answering, or it was restarted."""
+    CLOSED = "closed"
+
+
 class RobotError(CommandingSensorsError):
     """The low-level controller could not do what it was asked (link down, refused)."""
 

@@ -29,8 +29,9 @@ from commanding_sensors import (
     RobotError,
     SonarScan,
 )
+from commanding_sensors.robot import LinkState
 from commanding_sensors.serial.codec import Codec
-from commanding_sensors.serial.driver import LinkState, SerialRobot
+from commanding_sensors.serial.driver import SerialRobot
 from commanding_sensors.serial.emulator import Emulator, serve
 from commanding_sensors.serial.link import PseudoTerminal, open_link
 from commanding_sensors.serial.messages import (

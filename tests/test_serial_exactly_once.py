@@ -20,9 +20,9 @@ from test_serial import FAST, Held, eventually, real_time
 from test_serial_faults import DRIVER, LoggingRobot, check_truthful, execute
 
 from commanding_sensors import Command, CommandOutOfLimits, RobotError, Server
-from commanding_sensors.robot import RobotLimits
+from commanding_sensors.robot import LinkState, RobotLimits
 from commanding_sensors.serial.codec import Codec
-from commanding_sensors.serial.driver import LinkState, SerialRobot
+from commanding_sensors.serial.driver import SerialRobot
 from commanding_sensors.serial.emulator import Emulator, serve
 from commanding_sensors.serial.framing import WireFrame, encode_frame
 from commanding_sensors.serial.messages import WIRE_MAX, WIRE_MIN_TURN, Execute

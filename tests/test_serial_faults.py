@@ -18,7 +18,8 @@ import pytest
 from test_serial import eventually, real_time
 
 from commanding_sensors import Command, Motion, Pose, RobotError, RobotState
-from commanding_sensors.serial.driver import LinkState, SerialRobot
+from commanding_sensors.robot import LinkState
+from commanding_sensors.serial.driver import SerialRobot
 from commanding_sensors.serial.emulator import serve
 from commanding_sensors.serial.relay import Faults, FaultyRelay
 from commanding_sensors.testing import RecordingRobot

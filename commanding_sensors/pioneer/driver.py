@@ -31,7 +31,6 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import StrEnum
 from types import TracebackType
 from typing import Self
 
@@ -40,6 +39,7 @@ from ..description import RobotDescription, load_description
 from ..robot import (
     BumperState,
     InfraredScan,
+    LinkState,
     Motion,
     Pose,
     RobotError,
@@ -72,13 +72,6 @@ STILL = 0.01
 
 _OP_NAMES = {int(op): op.name for op in Op}
 """(An alias has no name of its own: 0 is PULSE, also as SYNC0.)"""
-
-
-class LinkState(StrEnum):
-    CONNECTING = "connecting"
-    UP = "up"
-    DOWN = "down"
-    CLOSED = "closed"
 
 
 @dataclass

@@ -10,8 +10,9 @@ once, still without I/O), then the asyncio shells: :mod:`.driver`
 (:class:`FaultyRelay`), over :mod:`.link`.
 """
 
+from ..robot import LinkState
 from .codec import Codec, Malformed, Received
-from .driver import LinkState, LinkStats, SerialRobot
+from .driver import LinkStats, SerialRobot
 from .emulator import Emulator, Served, serve
 from .framing import FrameDecoder, FramingStats, WireFrame, crc16, encode_frame
 from .link import PseudoTerminal

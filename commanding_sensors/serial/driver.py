@@ -32,7 +32,6 @@ import os
 import random
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import StrEnum
 from types import TracebackType
 from typing import Any, Self, TypeVar
 
@@ -40,6 +39,7 @@ from ..commands import Command
 from ..robot import (
     BumperState,
     InfraredScan,
+    LinkState,
     Motion,
     Pose,
     RobotError,
@@ -79,15 +79,6 @@ log = logging.getLogger(__name__)
 BITS_PER_BYTE = 10
 """8N1: a start bit, 8 data bits, a stop bit."""
 LONGEST_FRAME = MAX_PAYLOAD + OVERHEAD
-
-
-class LinkState(StrEnum):
-    CONNECTING = "connecting"
-    """Opening the port or waiting for the answer to ``HELLO``."""
-    UP = "up"
-    DOWN = "down"
-    """The port failed, the robot stopped answering, or it was restarted."""
-    CLOSED = "closed"
 
 
 @dataclass
