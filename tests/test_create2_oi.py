@@ -282,9 +282,11 @@ def test_modes() -> None:
     assert not m.accepts(Opcode.DRIVE_DIRECT) and m.accepts(Opcode.SENSORS)
     assert m.command(Opcode.SAFE) is Mode.SAFE and m.accepts(Opcode.DRIVE)
     assert not m.hazard(cliff=False, wheel_drop=False)
-    assert m.hazard(cliff=True, wheel_drop=False) and m.mode is Mode.PASSIVE
+    assert m.hazard(cliff=True, wheel_drop=False)
+    assert m.command(Opcode.SENSORS) is Mode.PASSIVE
     assert m.command(Opcode.FULL) is Mode.FULL
-    assert not m.hazard(cliff=True, wheel_drop=True) and m.mode is Mode.FULL
+    assert not m.hazard(cliff=True, wheel_drop=True)
+    assert m.command(Opcode.SENSORS) is Mode.FULL
     assert m.command(Opcode.SAFE) is Mode.SAFE
     assert m.hazard(cliff=False, wheel_drop=True) and m.fallbacks == 2
     assert m.command(Opcode.STOP) is Mode.OFF
