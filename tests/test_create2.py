@@ -25,7 +25,7 @@ from commanding_sensors.create2.driver import STREAM_IDS, Create2Robot, LinkStat
 from commanding_sensors.create2.emulator import Hazard, serve_create2
 from commanding_sensors.create2.oi import Mode, Opcode
 from commanding_sensors.robot import RobotError
-from commanding_sensors.serial.link import open_link
+from commanding_sensors.serial.link import PseudoTerminal, open_link
 from commanding_sensors.server import Server
 from commanding_sensors.sim import SimulatedRobot, World
 
@@ -269,14 +269,28 @@ def test_the_host_deadman_stops_a_robot_whose_server_hangs() -> None:
 def test_a_lost_stream_stops_the_robot_and_the_link_comes_back() -> None:
     async def main() -> None:
         sim = simulator()
-        async with serve_create2(sim) as served, Create2Robot(served.path) as robot:
-            await robot.execute(Command.go_forward(0.2))
-            await until(lambda: sim.motion is Motion.FORWARD)
-            served.emulator.streaming = False  # the robot goes silent
+        cable = PseudoTerminal()
+        try:
+            async with serve_create2(sim, cable) as served:
+                robot = Create2Robot(cable.path, deadman=None)
+                await robot.__aenter__()
+                await robot.execute(Command.go_forward(0.2))
+                await until(lambda: sim.motion is Motion.FORWARD)
+                served.emulator.streaming = False  # the robot goes silent
+                await until(lambda: robot.link_losses == 1)
+                await until(lambda: sim.motion is Motion.STOPPED)  # the blind stop got through
+                await until(lambda: robot.link is LinkState.UP)  # Stream asked for again
+            # the robot's end of the cable gone for good: motion refused
             await until(lambda: robot.link is LinkState.DOWN)
             with pytest.raises(RobotError, match="link down"):
                 await robot.execute(Command.go_forward(0.2))
-            await until(lambda: sim.motion is Motion.STOPPED)  # the blind stop got through
-            await until(lambda: robot.link is LinkState.UP)  # Stream asked for again
+            assert (await robot.read_state()).motion is Motion.STOPPED
+            async with serve_create2(sim, cable):  # back on the same cable
+                await until(lambda: robot.link is LinkState.UP)
+                await robot.execute(Command.go_forward(0.1))
+                await until(lambda: sim.motion is Motion.FORWARD)
+                await robot.aclose()
+        finally:
+            cable.close()
 
     real_time(main)

@@ -50,13 +50,13 @@ from types import TracebackType
 from typing import Any, Self
 
 from ..commands import Command, CommandName
+from ..description import RobotDescription, load_description
 from ..robot import (
     BumperState,
     InfraredScan,
     Motion,
     Pose,
     RobotError,
-    RobotLimits,
     RobotState,
     SonarScan,
 )
@@ -78,12 +78,9 @@ STREAM_IDS: tuple[int, ...] = (
 )
 """The packets streamed: 15 ids, a 41-byte frame every 15 ms (172 bytes fit)."""
 
-CREATE2_LIMITS = RobotLimits(max_speed=0.5, max_angular=2 * 0.5 / oi.WHEEL_BASE, min_turn=0.1)
-"""Each wheel at most 500 mm/s: 0.5 m/s straight, 4.26 rad/s spinning; a turn
-smaller than 0.1 degree is below what the encoders resolve (0.2 degree a count
-pair)."""
 
-
+CLOSE_GRACE = 0.05
+"""s closing waits for the last bytes (the stop, Start) to leave."""
 SPEED_WINDOW = 0.06
 """s of frames the measured speeds average over (four frames)."""
 
@@ -152,10 +149,11 @@ class Create2Robot:
     ``stream_timeout``: seconds without an intact frame after which the link is
     down.  ``retry``: seconds between attempts to bring it back.
     ``connect_timeout``: how long entering waits for the first frame.
-    ``turn_rate``: rad/s of ``TURN-*``; ``turn_braking``: rad/s² the base brakes
-    a spin with (the stop is sent early by the angle that takes).  ``light``: the
-    light bumper's signal to range model.  ``on_emergency`` is called with the reason when Safe mode
-    falls back to Passive.
+    ``description``: the robot's (default: the shipped ``create2``): its limits,
+    wheel base, ``turn_rate`` (rad/s of ``TURN-*``) and ``angular_accel`` (the
+    braking of a spin: the stop is sent early by the angle that takes).
+    ``light``: the light bumper's signal to range model.  ``on_emergency`` is
+    called with the reason when Safe mode falls back to Passive.
     """
 
     def __init__(
@@ -168,10 +166,8 @@ class Create2Robot:
         stream_timeout: float = 0.5,
         retry: float = 0.5,
         connect_timeout: float = 5.0,
-        turn_rate: float = 1.0,
-        turn_braking: float = 3.0,
+        description: RobotDescription | None = None,
         light: LightBumpModel | None = None,
-        limits: RobotLimits | None = None,
         on_emergency: Callable[[str], None] | None = None,
         **serial_options: Any,
     ) -> None:
@@ -182,14 +178,17 @@ class Create2Robot:
         self.stream_timeout = stream_timeout
         self.retry = retry
         self.connect_timeout = connect_timeout
-        self.turn_rate = turn_rate
-        self.turn_braking = turn_braking
+        self.description = description or load_description("create2")
+        limits = self.description.limits
+        self.turn_rate = limits.turn_rate
+        self.turn_braking = limits.angular_accel
+        self.wheel_base = self.description.drive.wheel_base
         self.light = light or LightBumpModel()
-        self.limits = limits or CREATE2_LIMITS
+        self.limits = self.description.robot_limits()
         self.on_emergency = on_emergency
         self.serial_options = serial_options
         self.decoder = oi.StreamDecoder(STREAM_IDS)
-        self.odometry = oi.EncoderOdometry()
+        self.odometry = oi.EncoderOdometry(wheel_base=self.wheel_base)
         self.link = LinkState.CLOSED
         self.mode: Mode | None = None
         """The OI mode the newest frame reports."""
@@ -197,6 +196,7 @@ class Create2Robot:
         self.emergency: str | None = None
         """Why Safe mode fell back to Passive, until a ``RESET``; ``None`` otherwise."""
         self.deadman_stops = 0
+        self.link_losses = 0
         self._values: dict[int, int] = {}
         self._frame_at = -math.inf
         self._port: Link | None = None
@@ -247,6 +247,8 @@ class Create2Robot:
             self._send(oi.stream_request(STREAM_IDS))
 
     def _on_data(self, data: bytes) -> None:
+        if self.link is LinkState.CLOSED:
+            return
         now = self._now()
         for frame in self.decoder.feed(data):
             self._on_frame(frame.values, now)
@@ -282,7 +284,7 @@ class Create2Robot:
         t0, l0, r0 = window[0]
         if now - t0 > 0:
             dl, dr = (window[-1][1] - l0) / (now - t0), (window[-1][2] - r0) / (now - t0)
-            self._speeds = ((dl + dr) / 2, (dr - dl) / oi.WHEEL_BASE)
+            self._speeds = ((dl + dr) / 2, (dr - dl) / self.wheel_base)
 
     def _fell_back(self) -> None:
         why = self.hazards.why() or "the charger or an unknown hazard"
@@ -307,6 +309,8 @@ class Create2Robot:
         level = logging.WARNING if state is LinkState.DOWN else logging.INFO
         log.log(level, "create2 %s: link %s%s", self.url, state, f" ({why})" if why else "")
         if state is LinkState.DOWN:
+            self.link_losses += 1
+            self.mode = None  # unknown: the robot may have been reset or turned off
             self._halt()
         self._changed.set()
         self._changed = asyncio.Event()
@@ -427,7 +431,7 @@ class Create2Robot:
             assert command.linear is not None and command.angular is not None
             self._turn = None
             self._linear, self._angular = command.linear, command.angular
-            self._wheels_to(*oi.wheel_speeds(command.linear, command.angular))
+            self._wheels_to(*oi.wheel_speeds(command.linear, command.angular, self.wheel_base))
         else:
             assert command.angle is not None
             direction = 1.0 if name is CommandName.TURN_LEFT else -1.0
@@ -441,7 +445,7 @@ class Create2Robot:
                 deadline=now + 1.5 * angle / self.turn_rate + 0.5,
                 resume=resume,
             )
-            self._wheels_to(*oi.wheel_speeds(0.0, direction * self.turn_rate))
+            self._wheels_to(*oi.wheel_speeds(0.0, direction * self.turn_rate, self.wheel_base))
 
     async def stop(self) -> None:
         """Both wheels to zero; never raises (with the link down the stop is sent
@@ -540,7 +544,9 @@ class Create2Robot:
 
     async def aclose(self) -> None:
         """Stop the wheels, pause the stream, Start (Passive: motors off), end the
-        keeper, close the port."""
+        keeper, close the port.  Frames that still arrive are ignored (the Start
+        that ends the session is no fall back)."""
+        self._set_link(LinkState.CLOSED)
         self._halt()
         self._send(bytes([Opcode.PAUSE_RESUME_STREAM, 0, Opcode.START]))
         if self._keeper is not None:
@@ -550,6 +556,6 @@ class Create2Robot:
                     log.error("create2: the link task had failed: %r", outcome)
             self._keeper = None
         port, self._port = self._port, None
-        self._set_link(LinkState.CLOSED)
         if port is not None:
+            await asyncio.sleep(CLOSE_GRACE)  # the last bytes written before the port closes
             port.close()
