@@ -41,6 +41,12 @@ FORBIDDEN: dict[str, set[str]] = {
     "sim": CORE | SERVER | SENSING | SENSORS | CLIENTS | SERIAL | TOOLING,
     "serial": CORE | SERVER | SENSING | SENSORS | CLIENTS | TOOLING,
 }
+# The Create 2 backend is a low-level controller (it uses the serial layer's links);
+# nothing below the tooling imports it.
+CREATE2 = {"create2"}
+FORBIDDEN["create2"] = CORE | SERVER | SENSING | SENSORS | CLIENTS | SIM | TOOLING
+for _below in (*MODELS, *CORE, "server", "sensing", "sensors", "clients", "sim", "serial"):
+    FORBIDDEN[_below] = FORBIDDEN[_below] | CREATE2
 
 # Known exceptions, each with its reason; the list only shrinks.
 ALLOWED = {
