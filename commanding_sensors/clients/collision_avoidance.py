@@ -437,6 +437,8 @@ class CollisionAvoidance(Behaviour):
         """False for a scan fired (partly) while turning: the sides are not to be
         trusted yet."""
         scan = frame.sonar
+        if scan is not None and not scan.times:  # no sonar ring (a Create 2): infrared only
+            return frame.time > self._rotated_at
         return scan is not None and scan.times[0] > self._rotated_at
 
     def _shift_step(self, left: str, right: str, now: float) -> Command | None:

@@ -3,6 +3,22 @@
 simulated Create 2 on a pseudo-terminal (:mod:`.emulator`).  See
 ``docs/create2.md``."""
 
+from .driver import Create2Robot, Hazards, LinkState
+from .emulator import Create2Emulator, Hazard, serve_create2
+from .light import LightBumpModel
 from .oi import EncoderOdometry, Mode, ModeMachine, Opcode, StreamDecoder
 
-__all__ = ["EncoderOdometry", "Mode", "ModeMachine", "Opcode", "StreamDecoder"]
+__all__ = [
+    "Create2Emulator",
+    "Create2Robot",
+    "EncoderOdometry",
+    "Hazard",
+    "Hazards",
+    "LightBumpModel",
+    "LinkState",
+    "Mode",
+    "ModeMachine",
+    "Opcode",
+    "StreamDecoder",
+    "serve_create2",
+]

@@ -68,6 +68,8 @@ __all__ = [
 
 CLOSE = "c"
 FAR = "f"
+_INFRARED_BAND = (0.6, 0.8)
+"""close and far, as fractions of the infrared's reach, for a quarter without sonar"""
 _NEIGHBOUR_DEG = 30.0
 """degrees beyond a quarter's edges within which a sonar is a neighbour of it"""
 
@@ -103,7 +105,9 @@ class GroupConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    sonars: Annotated[tuple[SonarIndex, ...], Field(min_length=1)]
+    sonars: tuple[SonarIndex, ...]
+    """none: a robot without sonar there (the Create 2): the infrared program, or,
+    with no infrared either, a quarter without sensors, read as clear"""
     infrared: tuple[InfraredIndex, ...] = ()
     close: Metres
     """below this the group becomes close"""
@@ -234,11 +238,15 @@ class ReactionConfig(BaseModel):
             sector = _SECTORS[name]
             shift = _edge(description, sector) - _edge(labmate, sector)
             infrared = description.sector(SensorKind.INFRARED, sector)
+            close, far = group.close + shift, group.far + shift
+            if not math.isfinite(shift):  # no sonar there: within the infrared's reach
+                reach = max((description.infrared[i].max_range for i in infrared), default=1.0)
+                close, far = (default.infrared_offset + k * reach for k in _INFRARED_BAND)
             groups[name] = {
                 "sonars": description.sector(SensorKind.SONAR, sector),
                 "infrared": infrared,
-                "close": group.close + shift,
-                "far": group.far + shift,
+                "close": close,
+                "far": far,
                 "fallback_sonars": () if infrared else _neighbours(description, sector),
             }
         sonars, irs = description.sonars, description.infrared
@@ -383,6 +391,11 @@ class _Infrared:
         return best + self.offset, self.note
 
 
+def _blind(frame: Frame) -> tuple[float, str]:
+    """The program of a quarter without sensors: nothing is known there."""
+    return math.inf, "no sensor in this quarter: read as clear"
+
+
 class SonarLogicalSensor:
     """One of LS-FRWD, LS-BKWD, LS-LEFT, LS-RIGHT: a logical sensor over a sonar group
     (alternate: infrared) whose output is a :class:`Distance` with hysteresis."""
@@ -390,9 +403,13 @@ class SonarLogicalSensor:
     def __init__(self, name: str, group: GroupConfig, config: ReactionConfig) -> None:
         self.name = name
         self.group = group
-        programs: list[Program[float]] = [
-            Program("sonar", tuple(f"sonar {i}" for i in group.sonars), _SonarGroup(group, config))
-        ]
+        programs: list[Program[float]] = []
+        if group.sonars:
+            programs.append(
+                Program(
+                    "sonar", tuple(f"sonar {i}" for i in group.sonars), _SonarGroup(group, config)
+                )
+            )
         if group.infrared:
             programs.append(
                 Program(
@@ -410,6 +427,8 @@ class SonarLogicalSensor:
                     _SonarGroup(group, config, wide=True),
                 )
             )
+        if not programs:  # a quarter without sensors (the Create 2's back)
+            programs.append(Program("none", (), _blind))
         self.logical = LogicalSensor(name, programs)
         self.label: str | None = None
 

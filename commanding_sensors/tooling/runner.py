@@ -6,7 +6,8 @@ simulator or on a serial robot and returns a :class:`RunResult` with the trace i
 memory; :func:`main` is the command line every ``examples.experimentN`` shares::
 
     python -m examples.experiment1 [--seed N] [--realtime] [--duration S]
-        [--robot sim | serial:PORT[@BAUD]] [--plot PATH] [--trace PATH] [--quiet]
+        [--robot sim | serial:PORT[@BAUD] | create2:PORT[@BAUD]] [--plot PATH]
+        [--trace PATH] [--quiet]
 
 It prints the client roster, one line per verdict in the paper's style
 (``Accepted TURN-LEFT from 1``), then a summary.  Copy an example to make your own.
@@ -34,6 +35,7 @@ from pydantic import BaseModel
 from .. import clock
 from ..body import to_world, to_world_pose
 from ..commands import Outcome, Verdict
+from ..description import RobotDescription
 from ..frames import Reactor
 from ..robot import Pose, Robot, RobotError
 from ..sensing import SensorHub
@@ -172,15 +174,19 @@ def jittered(start: Pose, seed: int, jitter: tuple[float, float]) -> Pose:
 
 
 def parse_robot(spec: str) -> tuple[str, str | None, int]:
-    """``sim`` or ``serial:PORT[@BAUD]`` -> (kind, port, baud)."""
+    """``sim``, ``serial:PORT[@BAUD]`` or ``create2:PORT[@BAUD]`` (an iRobot Create 2
+    over its Open Interface) -> (kind, port, baud)."""
     if spec == "sim":
         return "sim", None, 0
-    if spec.startswith("serial:") and len(spec) > len("serial:"):
-        port, _, baud = spec[len("serial:") :].partition("@")
-        if baud and not baud.isdigit():
-            raise ValueError(f"--robot: baud rate {baud!r} is not a number")
-        return "serial", port, int(baud) if baud else 9600
-    raise ValueError(f"--robot: {spec!r} is neither 'sim' nor 'serial:PORT[@BAUD]'")
+    for kind, default_baud in (("serial", 9600), ("create2", 115200)):
+        if spec.startswith(f"{kind}:") and len(spec) > len(kind) + 1:
+            port, _, baud = spec[len(kind) + 1 :].partition("@")
+            if baud and not baud.isdigit():
+                raise ValueError(f"--robot: baud rate {baud!r} is not a number")
+            return kind, port, int(baud) if baud else default_baud
+    raise ValueError(
+        f"--robot: {spec!r} is neither 'sim' nor 'serial:PORT[@BAUD]' nor 'create2:PORT[@BAUD]'"
+    )
 
 
 async def run(
@@ -195,8 +201,10 @@ async def run(
     progress: bool = False,
     live: bool = False,
     partial: list[RunResult] | None = None,
+    description: RobotDescription | None = None,
 ) -> RunResult:
-    """Run ``experiment`` once (inside a running loop of the right time mode).
+    """Run ``experiment`` once (inside a running loop of the right time mode);
+    ``description``: the simulated robot's (default: the LABMATE).
 
     If the run is cancelled (Ctrl-C), what it collected so far is appended to
     ``partial`` as a result whose trace ends with reason ``interrupted``, and the
@@ -205,7 +213,9 @@ async def run(
     duration = experiment.duration if duration is None else duration
     kind, port, baud = parse_robot(robot)
     config = SimConfig(sonar=SonarConfig(noise=None if sonar_noise else 0.0))
-    sim = SimulatedRobot(world, seed=seed, realtime=realtime, config=config)
+    sim = SimulatedRobot(
+        world, seed=seed, realtime=realtime, config=config, description=description
+    )
     start = world.start
     if kind == "sim" and any(experiment.start_jitter):
         start = jittered(world.start, seed, experiment.start_jitter)
@@ -213,6 +223,11 @@ async def run(
     low_level: Robot
     if kind == "sim":
         low_level = sim
+    elif kind == "create2":
+        from ..create2 import Create2Robot
+
+        assert port is not None
+        low_level = Create2Robot(port, baud)
     else:
         from ..serial import SerialRobot
 
@@ -423,7 +438,11 @@ def _parser(experiment: Experiment) -> argparse.ArgumentParser:
         default=None,
         help=f"robot seconds (default {experiment.duration:g})",
     )
-    parser.add_argument("--robot", default="sim", help="sim (default) or serial:PORT[@BAUD]")
+    parser.add_argument(
+        "--robot",
+        default="sim",
+        help="sim (default), serial:PORT[@BAUD] or create2:PORT[@BAUD] (an iRobot Create 2)",
+    )
     parser.add_argument("--plot", type=Path, default=None, help="figure path (PNG)")
     parser.add_argument("--trace", type=Path, default=None, help="trace path (JSON lines)")
     parser.add_argument(
