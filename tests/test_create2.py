@@ -24,10 +24,13 @@ from commanding_sensors.create2 import oi
 from commanding_sensors.create2.driver import STREAM_IDS, Create2Robot, LinkState
 from commanding_sensors.create2.emulator import Hazard, serve_create2
 from commanding_sensors.create2.oi import Mode, Opcode
+from commanding_sensors.description import load_description
 from commanding_sensors.robot import RobotError
 from commanding_sensors.serial.link import PseudoTerminal, open_link
 from commanding_sensors.server import Server
 from commanding_sensors.sim import SimulatedRobot, World
+from commanding_sensors.sim.sensors import cliffs_seen, wheels_dropped
+from commanding_sensors.tooling.emulator import create2_hazards
 
 WORLD = Path(__file__).resolve().parent.parent / "examples" / "worlds" / "hallway.toml"
 TIMEOUT = 30.0
@@ -292,5 +295,46 @@ def test_a_lost_stream_stops_the_robot_and_the_link_comes_back() -> None:
                 await robot.aclose()
         finally:
             cable.close()
+
+    real_time(main)
+
+
+STAIRS = {
+    "name": "landing",
+    "start": {"x": 1.0, "y": 1.0},
+    "rooms": [{"min": [0.0, 0.0], "max": [6.0, 2.0]}],
+    "cliffs": [{"min": [3.0, 0.0], "max": [4.0, 2.0], "label": "stairs down"}],
+}
+
+
+def test_cliff_areas_and_the_simulated_cliff_sensors() -> None:
+    world = World.from_dict(STAIRS)
+    assert world.over_cliff([(3.5, 1.0), (2.9, 1.0), (4.0, 2.0)]).tolist() == [True, False, True]
+    create2 = load_description("create2")
+    # facing the stairs, the front of the body over the edge by 1.5 cm: the front
+    # cliff sensors (just inside the bumper) look down past it; the side ones not yet
+    at_edge = (3.0 - 0.16 + 0.005, 1.0, 0.0)
+    assert cliffs_seen(world, create2, at_edge) == (False, True, True, False)
+    assert cliffs_seen(world, create2, (1.0, 1.0, 0.0)) == (False,) * 4
+    assert wheels_dropped(world, create2, (3.2, 1.0, math.pi / 2)) == (True, True)
+    with pytest.raises(ValueError, match="min"):
+        World.from_dict({**STAIRS, "cliffs": [{"min": [4.0, 0.0], "max": [3.0, 2.0]}]})
+
+
+def test_the_simulated_create2_stops_at_the_stairs_in_safe_mode() -> None:
+    async def main() -> None:
+        world = World.from_dict(STAIRS)
+        sim = SimulatedRobot(world, realtime=True, description=load_description("create2"))
+        async with (
+            serve_create2(sim, hazards=create2_hazards(sim)) as served,
+            Create2Robot(served.path, deadman=None) as robot,
+        ):
+            await robot.execute(Command.go_forward(0.3))
+            await until(lambda: robot.emergency is not None, within=20)
+            await until(lambda: sim.motion is Motion.STOPPED)
+            assert served.emulator.mode is Mode.PASSIVE
+            assert "cliff front" in str(robot.emergency)
+            assert sim.true_pose.x < 3.0  # the wheels still on the landing
+            assert not any(wheels_dropped(world, sim.description, sim.true_pose))
 
     real_time(main)

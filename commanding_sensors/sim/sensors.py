@@ -23,7 +23,7 @@ once, overrides of the description's range, cone, noise and firing interval
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,6 +44,9 @@ from .geometry import (
     pose_matrix,
 )
 from .kinematics import DriveConfig
+
+if TYPE_CHECKING:
+    from .world import World
 
 _CONFIG = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 Positive = Annotated[float, Field(gt=0)]
@@ -382,3 +385,39 @@ class _LocalRays:
         placed at ``poses[k]``."""
         groups = self.rows.reshape(len(poses), -1, 6)
         return Rays(np.matmul(groups, pose_matrices(poses)).reshape(-1, 6), self.tmax)
+
+
+# -- cliff sensors and wheel drops (the Create 2's) ----------------------------------
+
+
+def cliff_points(description: RobotDescription) -> FloatArray:
+    """Where each cliff sensor looks down, robot frame: ``max_range`` ahead of its
+    place along its bearing (a sensor sees the edge just before it is over it)."""
+    return np.array(
+        [
+            (s.x + s.max_range * math.cos(s.bearing), s.y + s.max_range * math.sin(s.bearing))
+            for s in description.cliffs
+        ],
+        dtype=float,
+    ).reshape(-1, 2)
+
+
+def wheel_points(description: RobotDescription) -> FloatArray:
+    """The drive wheels' contact points, robot frame: (left, right)."""
+    half = description.drive.wheel_base / 2
+    return np.array([(0.0, half), (0.0, -half)])
+
+
+def cliffs_seen(
+    world: World, description: RobotDescription, pose: tuple[float, float, float]
+) -> tuple[bool, ...]:
+    """Each cliff sensor of ``description`` at ``pose``: True over a drop-off of
+    ``world`` (its ``cliffs`` areas)."""
+    return tuple(bool(b) for b in world.over_cliff(to_world(pose, cliff_points(description))))
+
+
+def wheels_dropped(
+    world: World, description: RobotDescription, pose: tuple[float, float, float]
+) -> tuple[bool, ...]:
+    """(left, right): True for a wheel over a drop-off (its wheel-drop switch)."""
+    return tuple(bool(b) for b in world.over_cliff(to_world(pose, wheel_points(description))))

@@ -24,6 +24,9 @@ A world file (see ``examples/worlds/``) has these entries, all coordinates in me
     at = [24, 1]
     width = 0.9
     open = true
+    [[cliffs]]                   # a drop-off (stairs): only cliff sensors see it
+    min = [8, 0]
+    max = [9, 2.4]
 
 Every entry is validated by pydantic; a bad file raises :class:`WorldError` whose
 message names the file, the entry (``walls[2]``) and the field (``points``).
@@ -39,7 +42,17 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, Strict, StrictBool, StrictStr, ValidationError
+from numpy.typing import ArrayLike, NDArray
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    StrictBool,
+    StrictStr,
+    ValidationError,
+    model_validator,
+)
 
 from ..body import to_world
 from ..description import load_description
@@ -112,6 +125,22 @@ class DoorEntry(BaseModel):
     open: StrictBool = True
 
 
+class CliffEntry(BaseModel):
+    """A drop-off (stairs, a landing's edge): the floor ends over this rectangle.
+    Not a wall: only cliff sensors see it (a robot's sonar and infrared look over it)."""
+
+    model_config = _ENTRY
+    min: Point
+    max: Point
+    label: StrictStr = ""
+
+    @model_validator(mode="after")
+    def _check(self) -> CliffEntry:
+        if not (self.min[0] < self.max[0] and self.min[1] < self.max[1]):
+            raise ValueError(f"min {self.min} must lie below and left of max {self.max}")
+        return self
+
+
 class WorldFile(BaseModel):
     """The schema of a world file."""
 
@@ -123,6 +152,7 @@ class WorldFile(BaseModel):
     boxes: list[BoxEntry] = []
     rooms: list[RoomEntry] = []
     doors: list[DoorEntry] = []
+    cliffs: list[CliffEntry] = []
 
 
 def _explain(source: str, error: ValidationError) -> WorldError:
@@ -167,6 +197,20 @@ class World:
         self.segments = Segments.from_list(pieces)
         self.grid = SegmentGrid(self.segments)
         self._obstacles = [(f"boxes[{i}]", self._box_corners(b)) for i, b in enumerate(spec.boxes)]
+        self.cliffs: FloatArray = np.array(
+            [(*c.min, *c.max) for c in spec.cliffs], dtype=float
+        ).reshape(-1, 4)
+        """The drop-offs, one row ``(xmin, ymin, xmax, ymax)`` each."""
+
+    def over_cliff(self, points: ArrayLike) -> NDArray[np.bool_]:
+        """For each ``(x, y)`` row of ``points``, whether the floor has ended there."""
+        p = np.reshape(np.asarray(points, dtype=float), (-1, 1, 2))
+        c = self.cliffs
+        inside = (
+            (p[..., 0] >= c[:, 0]) & (p[..., 0] <= c[:, 2])
+            & (p[..., 1] >= c[:, 1]) & (p[..., 1] <= c[:, 3])
+        )  # fmt: skip
+        return np.asarray(inside.any(axis=1))
 
     # -- construction ---------------------------------------------------------
 

@@ -16,6 +16,10 @@ it is.  See ``docs/protocol.md``, "Running an experiment over the emulator"::
 
     python -m commanding_sensors.emulator --experiment experiment2   # prints PORT
     python -m examples.experiment2 --robot serial:PORT               # real time
+
+``--model`` picks the simulated robot's description (default ``labmate``);
+``--model create2`` serves a simulated iRobot Create 2 over its Open Interface
+instead (:mod:`commanding_sensors.create2.emulator`), for ``--robot create2:PORT``.
 """
 
 from __future__ import annotations
@@ -27,12 +31,17 @@ import math
 import signal
 import sys
 from collections.abc import Callable
+from contextlib import AbstractAsyncContextManager
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..create2.emulator import Hazard, HazardSource, serve_create2
+from ..create2.emulator import Served as Create2Served
+from ..description import load_description, shipped_descriptions
 from ..robot import Robot
-from ..serial.emulator import OnSession, back_to_start, serve
+from ..serial.emulator import OnSession, Served, back_to_start, serve
 from ..sim import SimulatedRobot, Telemetry, World
+from ..sim.sensors import cliffs_seen, wheels_dropped
 from ..testing import RecordingRobot
 
 __all__ = ["ROBOTS", "Serving", "experiment_world", "main", "parse_args"]
@@ -71,14 +80,25 @@ class Serving:
     robot: Robot
     on_session: OnSession | None = None
     about: str = ""
+    hazards: HazardSource | None = None
+    """A simulated Create 2's cliff sensors and wheel drops, for ``--model create2``."""
 
 
 def _simulator(args: argparse.Namespace) -> Serving:
     path = Path(args.world) if args.world else experiment_world(args.experiment)
     world = World.from_toml(path)
     # A long-lived robot: keep only the newest records (bounded memory).
-    robot = SimulatedRobot(world, seed=args.seed, realtime=True, telemetry=Telemetry(limit=1000))
+    robot = SimulatedRobot(
+        world,
+        seed=args.seed,
+        realtime=True,
+        telemetry=Telemetry(limit=1000),
+        description=load_description(args.model),
+    )
     on_session = None if args.keep_pose else back_to_start(robot)
+    hazards = None
+    if args.model == "create2":  # the OI has no sessions: the robot stays where it is
+        on_session, hazards = None, create2_hazards(robot)
     x, y, heading = world.start
     sessions = (
         "each session goes on where the last one left the robot"
@@ -89,7 +109,21 @@ def _simulator(args: argparse.Namespace) -> Serving:
         f"the simulator in {path} (start x={x:g} m, y={y:g} m, heading "
         f"{math.degrees(heading):g}°; seed {args.seed}; {sessions})"
     )
-    return Serving(robot, on_session, about)
+    return Serving(robot, on_session, about, hazards)
+
+
+def create2_hazards(robot: SimulatedRobot) -> HazardSource:
+    """The simulated Create 2's cliff sensors and wheel drops over its world's
+    drop-offs, for the OI emulator."""
+    description = robot.description
+
+    def hazards() -> Hazard:
+        pose = robot.true_pose
+        c = (*cliffs_seen(robot.world, description, pose), False, False, False, False)
+        drops = wheels_dropped(robot.world, description, pose)
+        return Hazard(cliffs=(c[0], c[1], c[2], c[3]), wheel_drops=(drops[0], drops[1]))
+
+    return hazards
 
 
 def _recording(args: argparse.Namespace) -> Serving:
@@ -122,6 +156,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--port", help="serve on this pyserial URL (default: a new pty)")
     parser.add_argument("--baudrate", type=int, default=9600)
     parser.add_argument("--robot", choices=sorted(ROBOTS), default="sim")
+    parser.add_argument(
+        "--model",
+        choices=shipped_descriptions(),
+        default="labmate",
+        help="the simulated robot's description (default %(default)s); create2 is served "
+        "over the iRobot Open Interface (for --robot create2:PORT), not the LABMATE protocol",
+    )
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
         "--experiment",
@@ -170,13 +211,19 @@ async def _main(args: argparse.Namespace, serving: Serving) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     try:
-        server = serve(
-            serving.robot,
-            args.port,
-            baudrate=args.baudrate,
-            watchdog=args.watchdog or None,
-            on_session=serving.on_session,
-        )
+        server: AbstractAsyncContextManager[Served | Create2Served]
+        if args.model == "create2":  # the Open Interface: no sessions, no watchdog
+            server = serve_create2(
+                serving.robot, args.port, baudrate=args.baudrate, hazards=serving.hazards
+            )
+        else:
+            server = serve(
+                serving.robot,
+                args.port,
+                baudrate=args.baudrate,
+                watchdog=args.watchdog or None,
+                on_session=serving.on_session,
+            )
         async with server as served:
             print(f"emulator: serving {serving.about}", file=sys.stderr, flush=True)
             print(served.path, flush=True)

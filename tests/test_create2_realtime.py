@@ -1,0 +1,47 @@
+"""Experiments 1 and 2 on a simulated Create 2 behind the Open Interface, in real
+time, seed 1: the emulator's command line (``python -m commanding_sensors.emulator
+--model create2 --experiment NAME``) in its own process, on a new pty, and the
+runner's ``--robot create2:PORT`` driving it with the clients of
+:mod:`tests.test_create2_experiments`.  About 90 and 70 seconds of wall time."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import pytest
+from test_create2_experiments import EXPERIMENT1, EXPERIMENT2
+
+from commanding_sensors.tooling.runner import Experiment, run_sync
+
+
+@contextmanager
+def emulator(experiment: str) -> Iterator[str]:
+    """The emulator's command line serving ``experiment``'s world; its pty's path."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "commanding_sensors.emulator", "--model", "create2",
+         "--experiment", experiment],
+        stdout=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    try:
+        assert process.stdout is not None
+        path = process.stdout.readline().strip()
+        assert path.startswith("/dev/"), path
+        yield path
+    finally:
+        process.terminate()
+        process.wait(timeout=30)
+
+
+@pytest.mark.parametrize(
+    ("name", "experiment"), [("experiment1", EXPERIMENT1), ("experiment2", EXPERIMENT2)]
+)
+def test_experiment_over_the_create2_emulator(name: str, experiment: Experiment) -> None:
+    with emulator(name) as path:
+        result = run_sync(experiment, seed=1, robot=f"create2:{path}")
+    assert result.success, result.failures
+    assert result.trace.end is not None and result.trace.end.reason == "finished"
+    assert not result.has_truth  # odometry only: the encoders, over the OI
