@@ -301,6 +301,9 @@ def test_encoder_counts_roll_over() -> None:
     odometry.update((65000 + counts) % 65536, (65000 + counts) % 65536)
     assert odometry.pose.x == pytest.approx(1.0, abs=1e-3)
     assert odometry.pose.y == pytest.approx(0.0) and odometry.pose.heading == pytest.approx(0.0)
+    odometry.rebase()  # a gap: the counters jumped (a reset robot), the pose stays
+    odometry.update(12, 30000)
+    assert odometry.pose.x == pytest.approx(1.0, abs=1e-3)
 
 
 def test_odometry_of_a_spin_and_an_arc() -> None:

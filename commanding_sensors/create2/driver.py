@@ -311,6 +311,7 @@ class Create2Robot:
         if state is LinkState.DOWN:
             self.link_losses += 1
             self.mode = None  # unknown: the robot may have been reset or turned off
+            self.odometry.rebase()  # nor what the counters did in the gap
             self._halt()
         self._changed.set()
         self._changed = asyncio.Event()

@@ -208,10 +208,9 @@ class Create2Emulator:
         if right == left == 0:
             await self.robot.stop()
             return
-        limits = getattr(self.robot, "limits", None)
-        if limits is not None:  # a simulated LABMATE cannot spin as fast as a Create
-            linear = max(-limits.max_speed, min(limits.max_speed, linear))
-            angular = max(-limits.max_angular, min(limits.max_angular, angular))
+        limits = self.robot.limits  # a simulated LABMATE cannot spin as fast as a Create
+        linear = max(-limits.max_speed, min(limits.max_speed, linear))
+        angular = max(-limits.max_angular, min(limits.max_angular, angular))
         await self.robot.execute(Command.velocity(linear, angular))
 
     async def _answer(self, ids: Sequence[int]) -> None:

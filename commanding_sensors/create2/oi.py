@@ -646,6 +646,12 @@ class EncoderOdometry:
         self.pose = Pose(0.0, 0.0, 0.0)
         self._last: tuple[int, int] | None = None
 
+    def rebase(self) -> None:
+        """Take the next reading as the new reference, the pose kept: after a gap
+        in the readings (a link loss, a robot reset), whose counters may have moved
+        any way, nothing is known of the travel in between."""
+        self._last = None
+
     def update(self, left: int, right: int) -> tuple[float, float]:
         """Note a reading of the counters; the (left, right) metres travelled since
         the previous one (0, 0 on the first)."""
