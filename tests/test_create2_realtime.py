@@ -1,8 +1,8 @@
 """Experiments 1 and 2 on a simulated Create 2 behind the Open Interface, in real
 time, seed 1: the emulator's command line (``python -m commanding_sensors.emulator
 --model create2 --experiment NAME``) in its own process, on a new pty, and the
-runner's ``--robot create2:PORT`` driving it with the clients of
-:mod:`tests.test_create2_experiments`.  About 90 and 70 seconds of wall time."""
+runner's ``--robot create2:PORT`` driving it (the examples' clients, built for the
+``create2`` description).  About 90 and 70 seconds of wall time."""
 
 from __future__ import annotations
 
@@ -12,9 +12,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
-from test_create2_experiments import EXPERIMENT1, EXPERIMENT2
 
 from commanding_sensors.tooling.runner import Experiment, run_sync
+from examples.experiment1 import EXPERIMENT as EXPERIMENT1
+from examples.experiment2 import EXPERIMENT as EXPERIMENT2
 
 
 @contextmanager

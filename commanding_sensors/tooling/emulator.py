@@ -7,7 +7,8 @@ The serial layer (:mod:`commanding_sensors.serial.emulator`) serves any
 entry points of the experiment tooling, picks the robot: the simulator in a world
 file (``--world``) or in an experiment's world (``--experiment``, from
 ``examples/worlds`` of the checkout holding this package, else of the current
-directory), or a recording robot (``--robot recording``).  ``--seed`` is the
+directory), or a recording robot (``--robot recording``); ``--model`` is the
+simulated robot's description (``labmate``, ``p3dx`` or a TOML file).  ``--seed`` is the
 emulator's own: an experiment's ``--seed`` does not reach it.  Each new session (a
 new driver's ``HELLO``) puts the simulated robot back at its world's start, at
 rest, odometry zeroed (:func:`~commanding_sensors.serial.emulator.back_to_start`),
@@ -37,7 +38,7 @@ from pathlib import Path
 
 from ..create2.emulator import Hazard, HazardSource, serve_create2
 from ..create2.emulator import Served as Create2Served
-from ..description import load_description, shipped_descriptions
+from ..description import load_description
 from ..robot import Robot
 from ..serial.emulator import OnSession, Served, back_to_start, serve
 from ..sim import SimulatedRobot, Telemetry, World
@@ -88,12 +89,13 @@ def _simulator(args: argparse.Namespace) -> Serving:
     path = Path(args.world) if args.world else experiment_world(args.experiment)
     world = World.from_toml(path)
     # A long-lived robot: keep only the newest records (bounded memory).
+    description = load_description(args.model)
     robot = SimulatedRobot(
         world,
         seed=args.seed,
         realtime=True,
         telemetry=Telemetry(limit=1000),
-        description=load_description(args.model),
+        description=description,
     )
     on_session = None if args.keep_pose else back_to_start(robot)
     hazards = None
@@ -106,7 +108,7 @@ def _simulator(args: argparse.Namespace) -> Serving:
         else "each new session starts there"
     )
     about = (
-        f"the simulator in {path} (start x={x:g} m, y={y:g} m, heading "
+        f"the simulated {description.name} in {path} (start x={x:g} m, y={y:g} m, heading "
         f"{math.degrees(heading):g}°; seed {args.seed}; {sessions})"
     )
     return Serving(robot, on_session, about, hazards)
@@ -158,10 +160,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--robot", choices=sorted(ROBOTS), default="sim")
     parser.add_argument(
         "--model",
-        choices=shipped_descriptions(),
         default="labmate",
-        help="the simulated robot's description (default %(default)s); create2 is served "
-        "over the iRobot Open Interface (for --robot create2:PORT), not the LABMATE protocol",
+        help="the simulated robot: labmate (default), p3dx, create2 (served over the "
+        "iRobot Open Interface, for --robot create2:PORT) or a TOML file",
     )
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
