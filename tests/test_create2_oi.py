@@ -322,3 +322,13 @@ def test_odometry_of_a_spin_and_an_arc() -> None:
         arc.update(round(left) % 65536, round(right) % 65536)
     assert arc.pose.x == pytest.approx(0.0, abs=0.01)
     assert arc.pose.y == pytest.approx(2.0, abs=0.01)
+
+
+@FUZZ
+@given(st.fixed_dictionaries({i: st.integers(-40000, 70000) for i in IDS}))
+def test_the_one_unpack_layout_reads_what_the_general_parser_reads(values: dict[int, int]) -> None:
+    frame = oi.encode_stream_frame(IDS, values)
+    (fast,) = oi.StreamDecoder(IDS).feed(frame)
+    (general,) = oi.StreamDecoder().feed(frame)
+    assert fast.values == general.values
+    assert fast.values[43] == values[43] % 65536

@@ -419,8 +419,10 @@ class StreamDecoder:
     def __init__(self, ids: Iterable[int] | None = None) -> None:
         self._buffer = bytearray()
         self.stats = StreamStats()
+        ids = None if ids is None else tuple(ids)
         self.expected = None if ids is None else stream_frame_bytes(ids) - 3
         """The count byte a frame of ``ids`` carries, if known."""
+        self._layout = None if ids is None else _layout(ids)
 
     @property
     def buffered(self) -> int:
@@ -447,13 +449,27 @@ class StreamDecoder:
             if sum(buf[:end]) & 0xFF:
                 self._reject("checksum_errors")
                 continue
-            values = parse_payload(bytes(buf[2 : end - 1]))
+            values = self._fast(buf) if self._layout is not None else None
+            if values is None:
+                values = parse_payload(bytes(buf[2 : end - 1]))
             if values is None:
                 self._reject("malformed")
                 continue
             out.append(StreamFrame(values))
             self.stats.frames += 1
             del buf[:end]
+
+    def _fast(self, buf: bytearray) -> dict[int, int] | None:
+        """The frame as the ids asked for, in one unpack (``None``: not that layout,
+        the general parser decides)."""
+        assert self._layout is not None
+        layout, ids = self._layout
+        if len(buf) < 2 + layout.size:
+            return None
+        fields = layout.unpack_from(buf, 2)
+        if fields[0::2] != ids:
+            return None
+        return dict(zip(ids, fields[1::2], strict=True))
 
     def _skip(self, count: int) -> None:
         if count:
@@ -464,6 +480,14 @@ class StreamDecoder:
         setattr(self.stats, counter, getattr(self.stats, counter) + 1)
         log.debug("OI stream: a frame rejected (%s)", counter)
         self._skip(1)
+
+
+def _layout(ids: tuple[int, ...]) -> tuple[struct.Struct, tuple[int, ...]] | None:
+    """One struct for a whole frame payload of single packets ``ids`` (id byte,
+    then its data, each), or ``None`` if a group is among them."""
+    if any(i in GROUPS or i not in _CODECS for i in ids):
+        return None
+    return struct.Struct(">" + "".join("B" + _CODECS[i].format[1:] for i in ids)), ids
 
 
 # ---- driving ---------------------------------------------------------------------------
