@@ -23,8 +23,8 @@ class LightBumpModel(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     gain: Annotated[float, Field(gt=0)] = 1.8
-    """signal × m²: 4095 at 21 mm, 80 at 0.15 m (for a light, matt wall)."""
-    max_range: Annotated[float, Field(gt=0)] = 0.15
+    """signal × m²: 4095 at 21 mm, 45 at 0.2 m (for a light, matt wall)."""
+    max_range: Annotated[float, Field(gt=0)] = 0.2
     """m: the farthest a wall is seen."""
 
     @property
