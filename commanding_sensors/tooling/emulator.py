@@ -156,7 +156,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--port", help="serve on this pyserial URL (default: a new pty)")
-    parser.add_argument("--baudrate", type=int, default=9600)
+    parser.add_argument(
+        "--baudrate", type=int, default=None, help="default 9600; 115200 with --model create2"
+    )
     parser.add_argument("--robot", choices=sorted(ROBOTS), default="sim")
     parser.add_argument(
         "--model",
@@ -215,13 +217,13 @@ async def _main(args: argparse.Namespace, serving: Serving) -> int:
         server: AbstractAsyncContextManager[Served | Create2Served]
         if args.model == "create2":  # the Open Interface: no sessions, no watchdog
             server = serve_create2(
-                serving.robot, args.port, baudrate=args.baudrate, hazards=serving.hazards
+                serving.robot, args.port, baudrate=args.baudrate or 115200, hazards=serving.hazards
             )
         else:
             server = serve(
                 serving.robot,
                 args.port,
-                baudrate=args.baudrate,
+                baudrate=args.baudrate or 9600,
                 watchdog=args.watchdog or None,
                 on_session=serving.on_session,
             )
