@@ -26,7 +26,8 @@ from benchmarks.common import emit, percentile
 from commanding_sensors import Command, Motion
 from commanding_sensors.create2 import oi
 from commanding_sensors.create2.driver import STREAM_IDS, Create2Robot
-from commanding_sensors.create2.emulator import Hazard, serve_create2
+from commanding_sensors.create2.emulator import serve_create2
+from commanding_sensors.create2.oi import Hazards
 from commanding_sensors.sim import SimulatedRobot, World
 
 WORLD = Path(__file__).resolve().parent.parent / "examples" / "worlds" / "wall_between.toml"
@@ -56,7 +57,7 @@ def decode_cost(frames: int = 20_000) -> float:
 
 async def over_the_pty() -> dict[str, float]:
     sim = SimulatedRobot(World.from_toml(WORLD), realtime=True)
-    hazard = Hazard()
+    hazard = Hazards()
     async with (
         serve_create2(sim, hazards=lambda: hazard) as served,
         Create2Robot(served.path, deadman=0.5) as robot,
@@ -77,7 +78,7 @@ async def over_the_pty() -> dict[str, float]:
         await robot.execute(Command.go_forward(0.2))
         await until(lambda: sim.motion is Motion.FORWARD)
         cliff_started = time.perf_counter()
-        hazard = Hazard(cliffs=(False, True, True, False))
+        hazard = Hazards(cliffs=(False, True, True, False))
         await until(lambda: robot.emergency is not None)
         cliff = (time.perf_counter() - cliff_started) * 1000
     return {

@@ -22,8 +22,8 @@ from commanding_sensors import Command, Motion
 from commanding_sensors.arbitration import ServerConfig
 from commanding_sensors.create2 import oi
 from commanding_sensors.create2.driver import STREAM_IDS, Create2Robot, LinkState
-from commanding_sensors.create2.emulator import Hazard, serve_create2
-from commanding_sensors.create2.oi import Mode, Opcode
+from commanding_sensors.create2.emulator import serve_create2
+from commanding_sensors.create2.oi import Hazards, Mode, Opcode
 from commanding_sensors.description import load_description
 from commanding_sensors.robot import RobotError
 from commanding_sensors.serial.link import PseudoTerminal, open_link
@@ -51,13 +51,13 @@ def simulator() -> SimulatedRobot:
     return SimulatedRobot(World.from_toml(WORLD), seed=1, realtime=True)
 
 
-class Hazards:
+class Switches:
     """What the emulator's cliff sensors and wheel-drop switches report."""
 
     def __init__(self) -> None:
-        self.now = Hazard()
+        self.now = Hazards()
 
-    def __call__(self) -> Hazard:
+    def __call__(self) -> Hazards:
         return self.now
 
 
@@ -210,7 +210,7 @@ def test_drive_radius_on_the_emulator() -> None:
 def test_a_cliff_stops_the_robot_in_safe_mode() -> None:
     async def main() -> None:
         sim = simulator()
-        hazards = Hazards()
+        hazards = Switches()
         emergencies: list[str] = []
         async with (
             serve_create2(sim, hazards=hazards) as served,
@@ -218,7 +218,7 @@ def test_a_cliff_stops_the_robot_in_safe_mode() -> None:
         ):
             await robot.execute(Command.go_forward(0.3))
             await until(lambda: sim.motion is Motion.FORWARD)
-            hazards.now = Hazard(cliffs=(False, True, False, False))
+            hazards.now = Hazards(cliffs=(False, True, False, False))
             await until(lambda: robot.emergency is not None)
             assert served.emulator.mode is Mode.PASSIVE
             await until(lambda: sim.motion is Motion.STOPPED)
@@ -226,7 +226,7 @@ def test_a_cliff_stops_the_robot_in_safe_mode() -> None:
             with pytest.raises(RobotError, match="RESET"):
                 await robot.execute(Command.go_forward(0.3))
             # the cliff gone, a RESET enters Safe mode again and motion is allowed
-            hazards.now = Hazard()
+            hazards.now = Hazards()
             await robot.execute(Command.reset())
             await until(lambda: robot.mode is Mode.SAFE)
             await robot.execute(Command.go_backward(0.1))
@@ -238,14 +238,14 @@ def test_a_cliff_stops_the_robot_in_safe_mode() -> None:
 def test_full_mode_ignores_the_cliff() -> None:
     async def main() -> None:
         sim = simulator()
-        hazards = Hazards()
+        hazards = Switches()
         async with (
             serve_create2(sim, hazards=hazards) as served,
             Create2Robot(served.path, full=True) as robot,
         ):
             assert served.emulator.mode is Mode.FULL
             await robot.execute(Command.go_forward(0.2))
-            hazards.now = Hazard(wheel_drops=(True, False))
+            hazards.now = Hazards(wheel_drops=(True, False))
             await until(lambda: robot.hazards.wheel_drops == (True, False))
             assert robot.emergency is None and sim.motion is Motion.FORWARD
 

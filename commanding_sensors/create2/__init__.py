@@ -3,16 +3,15 @@
 simulated Create 2 on a pseudo-terminal (:mod:`.emulator`).  See
 ``docs/create2.md``."""
 
-from .driver import Create2Robot, Hazards, LinkState
-from .emulator import Create2Emulator, Hazard, serve_create2
+from .driver import Create2Robot, LinkState
+from .emulator import Create2Emulator, serve_create2
 from .light import LightBumpModel
-from .oi import EncoderOdometry, Mode, ModeMachine, Opcode, StreamDecoder
+from .oi import EncoderOdometry, Hazards, Mode, ModeMachine, Opcode, StreamDecoder
 
 __all__ = [
     "Create2Emulator",
     "Create2Robot",
     "EncoderOdometry",
-    "Hazard",
     "Hazards",
     "LightBumpModel",
     "LinkState",

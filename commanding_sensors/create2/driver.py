@@ -63,7 +63,7 @@ from ..robot import (
 from ..serial.link import Link, PseudoTerminal, open_link
 from . import oi
 from .light import LightBumpModel
-from .oi import Mode, Opcode, Packet
+from .oi import Hazards, Mode, Opcode, Packet
 
 log = logging.getLogger(__name__)
 
@@ -91,38 +91,6 @@ class LinkState(StrEnum):
     DOWN = "down"
     """No intact stream frame for ``stream_timeout``."""
     CLOSED = "closed"
-
-
-@dataclass
-class Hazards:
-    """What the newest stream frame says of the robot's surroundings."""
-
-    bumps: tuple[bool, bool] = (False, False)
-    """(left, right)"""
-    wheel_drops: tuple[bool, bool] = (False, False)
-    """(left, right)"""
-    cliffs: tuple[bool, bool, bool, bool] = (False, False, False, False)
-    """left, front left, front right, right"""
-
-    @classmethod
-    def of(cls, values: dict[int, int]) -> Hazards:
-        bits = values.get(Packet.BUMPS_WHEEL_DROPS, 0)
-        return cls(
-            bumps=(bool(bits & oi.BUMP_LEFT), bool(bits & oi.BUMP_RIGHT)),
-            wheel_drops=(bool(bits & oi.DROP_LEFT), bool(bits & oi.DROP_RIGHT)),
-            cliffs=tuple(bool(values.get(i, 0)) for i in oi.CLIFFS),  # type: ignore[arg-type]
-        )
-
-    def why(self) -> str:
-        """The hazard in words ("" if none)."""
-        parts = [f"cliff {n}" for n, c in zip(_CLIFF_NAMES, self.cliffs, strict=True) if c]
-        parts += [
-            f"wheel drop {n}" for n, d in zip(("left", "right"), self.wheel_drops, strict=True) if d
-        ]
-        return ", ".join(parts)
-
-
-_CLIFF_NAMES = ("left", "front left", "front right", "right")
 
 
 @dataclass

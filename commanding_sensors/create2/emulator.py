@@ -32,7 +32,7 @@ from ..robot import Robot, RobotError
 from ..serial.link import Link, PseudoTerminal, open_link
 from . import oi
 from .light import LightBumpModel
-from .oi import Mode, ModeMachine, OICommand, Opcode, Packet
+from .oi import Hazards, Mode, ModeMachine, OICommand, Opcode, Packet
 
 log = logging.getLogger(__name__)
 
@@ -42,18 +42,9 @@ QUEUE = 256
 """Commands held while the robot is busy; past it a command is dropped and logged."""
 
 
-@dataclass(frozen=True)
-class Hazard:
-    """The hazard sensors at one moment."""
-
-    cliffs: tuple[bool, bool, bool, bool] = (False, False, False, False)
-    """left, front left, front right, right"""
-    wheel_drops: tuple[bool, bool] = (False, False)
-    """left, right"""
-
-
-NO_HAZARD = Hazard()
-HazardSource = Callable[[], Hazard]
+NO_HAZARD = Hazards()
+HazardSource = Callable[[], Hazards]
+"""The cliff sensors and wheel drops now (the bumps come from the robot's bumpers)."""
 
 
 @dataclass

@@ -264,6 +264,38 @@ CLIFFS = (9, 10, 11, 12)
 BUMP_RIGHT, BUMP_LEFT, DROP_RIGHT, DROP_LEFT = 0x01, 0x02, 0x04, 0x08
 """Packet 7's bits."""
 MAX_LIGHT_SIGNAL = 4095
+_CLIFF_NAMES = ("left", "front left", "front right", "right")
+
+
+@dataclass(frozen=True)
+class Hazards:
+    """The bumpers and the hazard sensors at one moment: what a stream frame says
+    (:meth:`of`), what an emulator reports."""
+
+    bumps: tuple[bool, bool] = (False, False)
+    """(left, right)"""
+    wheel_drops: tuple[bool, bool] = (False, False)
+    """(left, right)"""
+    cliffs: tuple[bool, bool, bool, bool] = (False, False, False, False)
+    """left, front left, front right, right"""
+
+    @classmethod
+    def of(cls, values: dict[int, int]) -> Hazards:
+        bits = values.get(Packet.BUMPS_WHEEL_DROPS, 0)
+        c = [bool(values.get(i, 0)) for i in CLIFFS]
+        return cls(
+            bumps=(bool(bits & BUMP_LEFT), bool(bits & BUMP_RIGHT)),
+            wheel_drops=(bool(bits & DROP_LEFT), bool(bits & DROP_RIGHT)),
+            cliffs=(c[0], c[1], c[2], c[3]),
+        )
+
+    def why(self) -> str:
+        """The hazard in words ("" if none)."""
+        parts = [f"cliff {n}" for n, c in zip(_CLIFF_NAMES, self.cliffs, strict=True) if c]
+        parts += [
+            f"wheel drop {n}" for n, d in zip(("left", "right"), self.wheel_drops, strict=True) if d
+        ]
+        return ", ".join(parts)
 
 
 def expand(ids: Iterable[int]) -> list[int]:

@@ -36,8 +36,9 @@ from contextlib import AbstractAsyncContextManager
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..create2.emulator import Hazard, HazardSource, serve_create2
+from ..create2.emulator import HazardSource, serve_create2
 from ..create2.emulator import Served as Create2Served
+from ..create2.oi import Hazards
 from ..description import load_description
 from ..robot import Robot
 from ..serial.emulator import OnSession, Served, back_to_start, serve
@@ -119,11 +120,11 @@ def create2_hazards(robot: SimulatedRobot) -> HazardSource:
     drop-offs, for the OI emulator."""
     description = robot.description
 
-    def hazards() -> Hazard:
+    def hazards() -> Hazards:
         pose = robot.true_pose
         c = (*cliffs_seen(robot.world, description, pose), False, False, False, False)
         drops = wheels_dropped(robot.world, description, pose)
-        return Hazard(cliffs=(c[0], c[1], c[2], c[3]), wheel_drops=(drops[0], drops[1]))
+        return Hazards(cliffs=(c[0], c[1], c[2], c[3]), wheel_drops=(drops[0], drops[1]))
 
     return hazards
 
