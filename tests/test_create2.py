@@ -31,6 +31,7 @@ from commanding_sensors.server import Server
 from commanding_sensors.sim import SimulatedRobot, World
 from commanding_sensors.sim.sensors import cliffs_seen, wheels_dropped
 from commanding_sensors.tooling.emulator import create2_hazards
+from commanding_sensors.tooling.runner import parse_robot
 
 WORLD = Path(__file__).resolve().parent.parent / "examples" / "worlds" / "hallway.toml"
 TIMEOUT = 30.0
@@ -338,3 +339,13 @@ def test_the_simulated_create2_stops_at_the_stairs_in_safe_mode() -> None:
             assert not any(wheels_dropped(world, sim.description, sim.true_pose))
 
     real_time(main)
+
+
+def test_the_runners_take_a_create2_port() -> None:
+    assert parse_robot("create2:/dev/ttyUSB0") == ("create2", "/dev/ttyUSB0", 115200)
+    assert parse_robot("create2:/dev/ttyUSB0@19200") == ("create2", "/dev/ttyUSB0", 19200)
+    assert parse_robot("serial:/dev/ttyS0") == ("serial", "/dev/ttyS0", 9600)
+    with pytest.raises(ValueError, match="create2:PORT"):
+        parse_robot("create2:")
+    with pytest.raises(ValueError, match="baud rate"):
+        parse_robot("create2:/dev/ttyUSB0@fast")
