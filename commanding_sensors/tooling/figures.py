@@ -130,7 +130,7 @@ def echo_points(trace: Trace, description: RobotDescription | None = None) -> np
     scans = trace.of_kind("sonar")
     robot = description or trace_description(trace)
     sonars = robot.sonars
-    if len(times) == 0 or not scans or len(scans[0].ranges) != len(sonars):
+    if len(times) == 0 or not scans or not sonars or len(scans[0].ranges) != len(sonars):
         return np.empty((0, 2))
     angles = np.array([s.bearing for s in sonars])
     places = np.array([(s.x, s.y) for s in sonars], dtype=float)
