@@ -24,10 +24,11 @@ CLIENTS = {"clients"}
 SIM = {"sim"}
 SERIAL = {"serial"}
 PIONEER = {"pioneer"}
+CREATE2 = {"create2"}
 # The experiment tooling, the top layer: its subpackage and the command-line entry points.
 TOOLING = {"tooling", "__main__", "emulator", "testing"}
 
-CONTROLLERS = SIM | SERIAL | PIONEER
+CONTROLLERS = SIM | SERIAL | PIONEER | CREATE2
 ABOVE_MODELS = CORE | SERVER | SENSING | REMOTE | SENSORS | CLIENTS | CONTROLLERS | TOOLING
 
 FORBIDDEN: dict[str, set[str]] = {
@@ -49,6 +50,8 @@ FORBIDDEN: dict[str, set[str]] = {
     "serial": ABOVE_MODELS - SERIAL - SIM,
     # the Pioneer (ARCOS) controller: models only, beside the simulator and the serial link
     "pioneer": ABOVE_MODELS - PIONEER,
+    # the Create 2 (Open Interface) controller: models and the serial layer's links
+    "create2": ABOVE_MODELS - CREATE2 - SERIAL,
 }
 
 # Known exceptions, each with its reason; the list only shrinks.

@@ -24,6 +24,9 @@ protocol (:mod:`commanding_sensors.pioneer.emulator`), on a new pty or, with
 
     python -m commanding_sensors.emulator --model p3dx --tcp 127.0.0.1:8101
     python -m examples.experiment1 --model p3dx --robot pioneer:tcp://127.0.0.1:8101
+
+``--model create2`` serves a simulated iRobot Create 2 over its Open Interface
+instead (:mod:`commanding_sensors.create2.emulator`), for ``--robot create2:PORT``.
 """
 
 from __future__ import annotations
@@ -35,15 +38,20 @@ import math
 import signal
 import sys
 from collections.abc import Callable
+from contextlib import AbstractAsyncContextManager
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..create2.emulator import HazardSource, serve_create2
+from ..create2.emulator import Served as Create2Served
+from ..create2.oi import Hazards
 from ..description import load_description
 from ..pioneer.emulator import DEFAULT_PORT
 from ..pioneer.emulator import serve as serve_arcos
 from ..robot import Robot
-from ..serial.emulator import OnSession, back_to_start, serve
+from ..serial.emulator import OnSession, Served, back_to_start, serve
 from ..sim import SimulatedRobot, Telemetry, World
+from ..sim.sensors import cliffs_seen, wheels_dropped
 from ..testing import RecordingRobot
 from .runner import world_identity
 
@@ -85,6 +93,8 @@ class Serving:
     about: str = ""
     world: tuple[str, bytes] | None = None
     """the served world's name and digest, announced at ``HELLO``"""
+    hazards: HazardSource | None = None
+    """A simulated Create 2's cliff sensors and wheel drops, for ``--model create2``."""
 
 
 def _simulator(args: argparse.Namespace) -> Serving:
@@ -99,9 +109,13 @@ def _simulator(args: argparse.Namespace) -> Serving:
         telemetry=Telemetry(limit=1000),
         description=description,
     )
-    # ARCOS has no session ids to tell a host coming back from a new one: there the
-    # robot always stays where the last session left it, as a real one does.
-    on_session = None if args.keep_pose or _arcos(args) else back_to_start(robot)
+    # ARCOS and the OI have no session ids to tell a host coming back from a new
+    # one: there the robot always stays where the last session left it, as a real
+    # one does.
+    on_session = (
+        None if args.keep_pose or _protocol(args) != "labmate" else back_to_start(robot)
+    )
+    hazards = create2_hazards(robot) if _protocol(args) == "oi" else None
     x, y, heading = world.start
     sessions = (
         "each session goes on where the last one left the robot"
@@ -112,7 +126,21 @@ def _simulator(args: argparse.Namespace) -> Serving:
         f"the simulated {description.name} in {path} (start x={x:g} m, y={y:g} m, heading "
         f"{math.degrees(heading):g}°; seed {args.seed}; {sessions})"
     )
-    return Serving(robot, on_session, about, world_identity(world))
+    return Serving(robot, on_session, about, world_identity(world), hazards)
+
+
+def create2_hazards(robot: SimulatedRobot) -> HazardSource:
+    """The simulated Create 2's cliff sensors and wheel drops over its world's
+    drop-offs, for the OI emulator."""
+    description = robot.description
+
+    def hazards() -> Hazards:
+        pose = robot.true_pose
+        c = (*cliffs_seen(robot.world, description, pose), False, False, False, False)
+        drops = wheels_dropped(robot.world, description, pose)
+        return Hazards(cliffs=(c[0], c[1], c[2], c[3]), wheel_drops=(drops[0], drops[1]))
+
+    return hazards
 
 
 def _recording(args: argparse.Namespace) -> Serving:
@@ -145,21 +173,25 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--port", help="serve on this pyserial URL (default: a new pty)")
     parser.add_argument(
         "--protocol",
-        choices=("labmate", "arcos"),
+        choices=("labmate", "arcos", "oi"),
         default=None,
-        help="the wire protocol (default: arcos for --model p3dx, else labmate)",
+        help="the wire protocol (default: arcos for --model p3dx, oi for --model create2, "
+        "else labmate)",
     )
     parser.add_argument(
         "--tcp",
         metavar="HOST:PORT",
         help=f"ARCOS only: serve on TCP (port {DEFAULT_PORT} if left out) instead of a new pty",
     )
-    parser.add_argument("--baudrate", type=int, default=9600)
+    parser.add_argument(
+        "--baudrate", type=int, default=None, help="default 9600; 115200 for the Create 2's OI"
+    )
     parser.add_argument("--robot", choices=sorted(ROBOTS), default="sim")
     parser.add_argument(
         "--model",
         default="labmate",
-        help="the simulated robot: labmate (default), p3dx or a TOML file",
+        help="the simulated robot: labmate (default), p3dx, create2 (served over the "
+        "iRobot Open Interface, for --robot create2:PORT) or a TOML file",
     )
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
@@ -203,9 +235,10 @@ def _one_line(error: BaseException) -> str:
     return "; ".join(line.strip() for line in str(error).splitlines() if line.strip())
 
 
-def _arcos(args: argparse.Namespace) -> bool:
-    protocol = args.protocol or ("arcos" if args.model == "p3dx" else "labmate")
-    return bool(protocol == "arcos")
+def _protocol(args: argparse.Namespace) -> str:
+    """The wire protocol served: asked for, or the one the model's robot speaks."""
+    implied = {"p3dx": "arcos", "create2": "oi"}.get(args.model, "labmate")
+    return str(args.protocol or implied)
 
 
 def _tcp(text: str) -> tuple[str, int]:
@@ -238,7 +271,7 @@ async def _main_arcos(args: argparse.Namespace, serving: Serving) -> int:
 
 
 async def _main(args: argparse.Namespace, serving: Serving) -> int:
-    if _arcos(args):
+    if _protocol(args) == "arcos":
         return await _main_arcos(args, serving)
     if args.tcp:
         print("error: --tcp: for ARCOS only (--model p3dx or --protocol arcos)", file=sys.stderr)
@@ -248,14 +281,20 @@ async def _main(args: argparse.Namespace, serving: Serving) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     try:
-        server = serve(
-            serving.robot,
-            args.port,
-            baudrate=args.baudrate,
-            watchdog=args.watchdog or None,
-            on_session=serving.on_session,
-            world=serving.world,
-        )
+        server: AbstractAsyncContextManager[Served | Create2Served]
+        if _protocol(args) == "oi":  # the Open Interface: no sessions, no watchdog
+            server = serve_create2(
+                serving.robot, args.port, baudrate=args.baudrate or 115200, hazards=serving.hazards
+            )
+        else:
+            server = serve(
+                serving.robot,
+                args.port,
+                baudrate=args.baudrate or 9600,
+                watchdog=args.watchdog or None,
+                on_session=serving.on_session,
+                world=serving.world,
+            )
         async with server as served:
             print(f"emulator: serving {serving.about}", file=sys.stderr, flush=True)
             print(served.path, flush=True)

@@ -7,8 +7,9 @@ the trace is written as the run goes and the result keeps only what its judgemen
 needs); :func:`main` is the command line every ``examples.experimentN`` shares::
 
     python -m examples.experiment1 [--seed N] [--realtime] [--duration S]
-        [--robot sim | serial:PORT[@BAUD] | pioneer:PORT[@BAUD] | pioneer:tcp://HOST:PORT]
-        [--model labmate | p3dx | FILE.toml] [--world FILE]
+        [--robot sim | serial:PORT[@BAUD] | pioneer:PORT[@BAUD] | pioneer:tcp://HOST:PORT
+                 | create2:PORT]
+        [--model labmate | p3dx | create2 | FILE.toml] [--world FILE]
         [--client MODULE:CLASS[:PRIORITY] [KEY=VALUE ...]] ...
         [--plot PATH] [--trace PATH] [--out DIR] [--quiet] [--no-noise]
 
@@ -250,9 +251,10 @@ def jittered(start: Pose, seed: int, jitter: tuple[float, float]) -> Pose:
 
 
 def default_model(robot: str) -> str:
-    """The description a robot spec implies: a Pioneer is a P3-DX unless told
-    otherwise; anything else the paper's LABMATE."""
-    return "p3dx" if robot.startswith("pioneer:") else "labmate"
+    """The description a robot spec implies: a Pioneer is a P3-DX and a Create 2 a
+    Create 2 unless told otherwise; anything else the paper's LABMATE."""
+    kind = robot.partition(":")[0]
+    return {"pioneer": "p3dx", "create2": "create2"}.get(kind, "labmate")
 
 
 class Driven(Robot, Protocol):
@@ -282,24 +284,30 @@ def open_robot(spec: str, sim: SimulatedRobot, description: RobotDescription) ->
         return PioneerRobot(
             port, 9600, switch_baud=None if baud == 9600 else baud, description=description
         )
+    if kind == "create2":
+        from ..create2 import Create2Robot
+
+        return Create2Robot(port, baud)
     from ..serial import SerialRobot
 
     return SerialRobot(port, baud)
 
 
 def parse_robot(spec: str) -> tuple[str, str | None, int]:
-    """``sim``, ``serial:PORT[@BAUD]`` or ``pioneer:PORT[@BAUD]`` (ARCOS; PORT may be
-    ``tcp://HOST:PORT``) -> (kind, port, baud)."""
+    """``sim``, ``serial:PORT[@BAUD]``, ``pioneer:PORT[@BAUD]`` (ARCOS; PORT may be
+    ``tcp://HOST:PORT``) or ``create2:PORT[@BAUD]`` (an iRobot Create 2 over its Open
+    Interface, 115200 baud by default) -> (kind, port, baud)."""
     if spec == "sim":
         return "sim", None, 0
-    for kind in ("serial", "pioneer"):
+    for kind, default_baud in (("serial", 9600), ("pioneer", 9600), ("create2", 115200)):
         if spec.startswith(f"{kind}:") and len(spec) > len(kind) + 1:
             port, _, baud = spec[len(kind) + 1 :].partition("@")
             if baud and not baud.isdigit():
                 raise ValueError(f"--robot: baud rate {baud!r} is not a number")
-            return kind, port, int(baud) if baud else 9600
+            return kind, port, int(baud) if baud else default_baud
     raise ValueError(
-        f"--robot: {spec!r} is neither 'sim', 'serial:PORT[@BAUD]' nor 'pioneer:PORT[@BAUD]'"
+        f"--robot: {spec!r} is neither 'sim', 'serial:PORT[@BAUD]', 'pioneer:PORT[@BAUD]' "
+        "nor 'create2:PORT[@BAUD]'"
     )
 
 
@@ -862,6 +870,25 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def add_robot_options(parser: argparse.ArgumentParser, robot: str | None = None) -> None:
+    """``--robot`` (default ``robot``; ``None``: the run file's or ``sim``) and
+    ``--model``, each checked by the parser."""
+    parser.add_argument(
+        "--robot",
+        type=robot_spec,
+        default=robot,
+        help="sim (default), serial:PORT[@BAUD], pioneer:PORT[@BAUD], pioneer:tcp://HOST:PORT "
+        "or create2:PORT",
+    )
+    parser.add_argument(
+        "--model",
+        type=model_spec,
+        default=None,
+        help="the robot: labmate (default; p3dx for a Pioneer, create2 for a Create 2), p3dx, "
+        "create2 or a TOML file",
+    )
+
+
 def add_run_options(parser: argparse.ArgumentParser, duration: float | None) -> None:
     """The options every experiment runner (and ``run RUN.toml``) shares."""
     parser.add_argument("--seed", type=seed_number, default=None, help="random seed (default 1)")
@@ -872,18 +899,7 @@ def add_run_options(parser: argparse.ArgumentParser, duration: float | None) -> 
         default=None,
         help="robot seconds" + (f" (default {duration:g})" if duration else ""),
     )
-    parser.add_argument(
-        "--robot",
-        type=robot_spec,
-        default=None,
-        help="sim (default), serial:PORT[@BAUD], pioneer:PORT[@BAUD] or pioneer:tcp://HOST:PORT",
-    )
-    parser.add_argument(
-        "--model",
-        type=model_spec,
-        default=None,
-        help="the robot: labmate (default; p3dx with --robot pioneer:...), p3dx or a TOML file",
-    )
+    add_robot_options(parser)
     parser.add_argument("--plot", type=Path, default=None, help="figure path (.png, .pdf, .svg)")
     parser.add_argument("--trace", type=Path, default=None, help="trace path (.jsonl)")
     parser.add_argument(

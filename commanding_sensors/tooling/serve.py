@@ -218,18 +218,7 @@ def add_commands(commands: argparse._SubParsersAction[runner.Parser]) -> None:
     what = sv.add_mutually_exclusive_group(required=True)
     what.add_argument("--experiment", help="an experiment of examples/ (experiment1, ...)")
     what.add_argument("--world", type=Path, help="a world file: remote clients only")
-    sv.add_argument(
-        "--robot",
-        type=runner.robot_spec,
-        default="sim",
-        help="sim (default), serial:PORT[@BAUD], pioneer:PORT[@BAUD] or pioneer:tcp://HOST:PORT",
-    )
-    sv.add_argument(
-        "--model",
-        type=runner.model_spec,
-        default=None,
-        help="the robot: labmate (default; p3dx with --robot pioneer:...), p3dx or a TOML file",
-    )
+    runner.add_robot_options(sv, robot="sim")
     sv.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     sv.add_argument("--duration", type=runner.positive_seconds, default=None, help="robot s")
     sv.add_argument("--prefix", default=None, help="key prefix (default commanding_sensors/sim)")
