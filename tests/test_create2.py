@@ -21,11 +21,11 @@ import pytest
 from commanding_sensors import Command, Motion
 from commanding_sensors.arbitration import ServerConfig
 from commanding_sensors.create2 import oi
-from commanding_sensors.create2.driver import STREAM_IDS, Create2Robot, LinkState
+from commanding_sensors.create2.driver import STREAM_IDS, Create2Robot
 from commanding_sensors.create2.emulator import serve_create2
 from commanding_sensors.create2.oi import Hazards, Mode, Opcode
 from commanding_sensors.description import load_description
-from commanding_sensors.robot import RobotError
+from commanding_sensors.robot import LinkState, RobotError
 from commanding_sensors.serial.link import PseudoTerminal, open_link
 from commanding_sensors.server import Server
 from commanding_sensors.sim import SimulatedRobot, World

@@ -3,7 +3,8 @@
 simulated Create 2 on a pseudo-terminal (:mod:`.emulator`).  See
 ``docs/create2.md``."""
 
-from .driver import Create2Robot, LinkState
+from ..robot import LinkState
+from .driver import Create2Robot
 from .emulator import Create2Emulator, serve_create2
 from .light import LightBumpModel
 from .oi import EncoderOdometry, Hazards, Mode, ModeMachine, Opcode, StreamDecoder

@@ -45,7 +45,6 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import StrEnum
 from types import TracebackType
 from typing import Any, Self
 
@@ -54,6 +53,7 @@ from ..description import RobotDescription, load_description
 from ..robot import (
     BumperState,
     InfraredScan,
+    LinkState,
     Motion,
     Pose,
     RobotError,
@@ -83,14 +83,6 @@ CLOSE_GRACE = 0.05
 """s closing waits for the last bytes (the stop, Start) to leave."""
 SPEED_WINDOW = 0.06
 """s of frames the measured speeds average over (four frames)."""
-
-
-class LinkState(StrEnum):
-    CONNECTING = "connecting"
-    UP = "up"
-    DOWN = "down"
-    """No intact stream frame for ``stream_timeout``."""
-    CLOSED = "closed"
 
 
 @dataclass
