@@ -1,0 +1,718 @@
+"""MCAP traces: the run as Foxglove (and every MCAP tool) reads it.
+
+An MCAP trace holds the very records of a JSON-lines trace (:mod:`.trace`), one
+message each on a JSON channel named after its kind (``/trace/verdict``,
+``/trace/state``, ...) whose JSON schema is the pydantic model's, so nothing is
+lost and :func:`read_mcap_trace` gives back the same :class:`~.trace.Trace`.
+Beside them it holds the views Foxglove draws with its well-known schemas, all
+stamped in robot time (the event loop's clock):
+
+``/world``      SceneUpdate: the walls, the doors, the goal and the start
+``/tf``         FrameTransforms: ``world -> robot`` (the true pose on the
+                simulator, else the odometry) and ``world -> odometry``
+``/paths``      SceneUpdate: the true path and the odometry path, a piece at a time
+``/sonar``      LaserScan: the ring, from the robot frame
+``/infrared``   LaserScan: the infrared sensors, from the robot frame
+``/bumpers``    SceneUpdate: the bumpers on the body, red while pressed
+``/log``        Log: every verdict, decision, notice and collision in the paper's
+                words (``Accepted TURN-LEFT from 1``)
+``/control``    JSON: who has control (client, its number; 0 and ``idle``: nobody)
+
+:class:`FoxgloveChannels` turns records into these messages on a Foxglove SDK
+context; :class:`McapTraceWriter` puts such a context into a file,
+:mod:`.foxglove_live` onto a WebSocket.  The JSON channels write "no echo" (an
+infinite range) as ``null``, which JSON has and Foxglove reads; the reader turns it
+back into infinity.
+
+It needs the ``foxglove`` extra (``pip install -e ".[foxglove]"``: ``mcap``, the
+reader, and ``foxglove-sdk``, the writer and the live server), so the runner and
+the replay import it only for a ``.mcap`` path.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import struct
+import typing
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from functools import cache
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import foxglove
+import mcap.exceptions
+import mcap.records
+import mcap.stream_reader
+import zstandard
+from foxglove import channels as fch
+from foxglove import messages as fm
+from foxglove.mcap import MCAPWriteOptions
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from ..body import BODY_LENGTH, BODY_WIDTH, RING_RADIUS
+from ..commands import Outcome, Verdict
+from ..robot import INFRARED_COUNT, BumperState, InfraredScan, Pose, RobotState, SonarScan
+from ..robot import sonar_angles as _sonar_angles
+from ..server import Decision, Notice
+from ..sim.telemetry import CollisionRecord, PoseRecord
+from ..sim.world import World
+from .trace import (
+    TRACE_VERSION,
+    AnyRecord,
+    Trace,
+    TraceEnd,
+    TraceError,
+    TraceHeader,
+    _why,
+    parse_record,
+)
+
+__all__ = [
+    "TOPICS",
+    "ControlChange",
+    "FoxgloveChannels",
+    "McapTraceError",
+    "McapTraceWriter",
+    "SensorGeometry",
+    "SensorLayout",
+    "is_mcap",
+    "read_mcap_trace",
+    "record_schema",
+    "sensor_geometry",
+    "write_mcap_trace",
+]
+
+RECORD_PREFIX = "/trace/"
+"""The JSON channels of the records themselves: ``/trace/<kind>``."""
+
+TOPICS = ("/world", "/tf", "/paths", "/sonar", "/infrared", "/bumpers", "/log", "/control")
+"""The channels of Foxglove's views, beside the record channels."""
+
+PATH_PIECE = 2.0
+"""s of robot time in one piece of a path on ``/paths``: each piece is one new
+scene entity, so the file grows with the path, not with its square."""
+
+CHUNK_SIZE = 256 * 1024
+"""bytes (uncompressed) of an MCAP chunk: a run killed mid-way loses at most the
+chunk it was filling (about ten seconds of robot time)."""
+
+_RECORD_MODELS: dict[str, type[BaseModel]] = {
+    model.model_fields["kind"].default: model for model in typing.get_args(AnyRecord)
+}
+_NO_ECHO_KINDS = frozenset({"sonar", "infrared"})
+"""Records whose only non-finite numbers are ranges with no echo."""
+
+
+class McapTraceError(TraceError):
+    """An MCAP trace is cut short or holds a bad record.  ``line`` is the number
+    of the record (from 1) where reading stopped; ``trace`` holds the records
+    before it (``None`` if no header was read), as :class:`TraceError`'s do."""
+
+    def __init__(self, path: str, record: int, why: str, trace: Trace | None) -> None:
+        ValueError.__init__(self, f"{path}, record {record}: {why}")
+        self.path = path
+        self.line = record
+        self.trace = trace
+
+
+class ControlChange(BaseModel):
+    """Who has control from ``time`` on (``/control``): a client by its name and
+    number, or nobody (``idle``, number 0), so a plot of ``client_id`` shows who
+    had control when."""
+
+    model_config = ConfigDict(frozen=True)
+
+    time: float
+    client: str
+    client_id: int
+    priority: int | None = None
+    event: str
+
+
+def is_mcap(path: str | Path) -> bool:
+    """True if ``path`` names an MCAP trace (its suffix is ``.mcap``)."""
+    return Path(path).suffix.lower() == ".mcap"
+
+
+# -- the robot's sensors, as Foxglove draws them -------------------------------------
+
+
+class SensorGeometry(typing.NamedTuple):
+    """Where a ring of range sensors sits on the body: each sensor's bearing
+    (radians, robot frame, counter-clockwise from ahead, evenly spaced) and how far
+    from the centre its ranges start (m), so a scan from the body's centre is
+    ``offset + range`` at each bearing."""
+
+    bearings: tuple[float, ...]
+    offsets: tuple[float, ...]
+
+
+class SensorLayout(typing.NamedTuple):
+    sonar: SensorGeometry
+    infrared: SensorGeometry
+    bumpers: tuple[tuple[float, float, float, float], ...]
+    """each bumper as a box on the body: centre x, y and size along x, y (m)"""
+
+
+@cache
+def sensor_geometry() -> SensorLayout:
+    """The sensors' places, as the simulator puts them: the one place to switch to
+    a robot description's sensor poses.  A scan is drawn as a LaserScan, which
+    needs evenly spaced bearings from one origin: checked here."""
+    from ..sim.kinematics import DriveConfig
+    from ..sim.sensors import InfraredConfig, Sensors, _edge_point  # the simulator's own layout
+
+    sonar = _sonar_angles()
+    infrared = tuple(math.radians(b) for b in InfraredConfig().bearings_deg)
+    assert len(infrared) == INFRARED_COUNT
+    drive = DriveConfig()
+    edges = tuple(math.hypot(*_edge_point(b, drive.length, drive.width)) for b in infrared)
+    for bearings in (sonar, infrared):
+        steps = [b - a for a, b in itertools.pairwise(bearings)]
+        if steps and max(steps) - min(steps) > 1e-9:
+            raise ValueError("a LaserScan needs evenly spaced bearings")
+    origins, _ = Sensors._bumper_probes(drive.length, drive.width)
+    per = len(origins) // 8
+    boxes = []
+    for i in range(0, len(origins), per):
+        xs, ys = origins[i : i + per, 0], origins[i : i + per, 1]
+        lo_x, hi_x, lo_y, hi_y = float(xs.min()), float(xs.max()), float(ys.min()), float(ys.max())
+        boxes.append(((lo_x + hi_x) / 2, (lo_y + hi_y) / 2, hi_x - lo_x, hi_y - lo_y))
+    return SensorLayout(
+        SensorGeometry(sonar, (RING_RADIUS,) * len(sonar)),
+        SensorGeometry(infrared, edges),
+        tuple(boxes),
+    )
+
+
+# -- the JSON channels --------------------------------------------------------------
+
+
+@cache
+def record_schema(model: type[BaseModel]) -> dict[str, Any]:
+    """The JSON schema of a record channel: pydantic's, and for the sonar and the
+    infrared a range may be ``null`` (no echo)."""
+    schema = model.model_json_schema()
+    if model in (SonarScan, InfraredScan):
+        schema["properties"]["ranges"]["items"] = {
+            "anyOf": [{"type": "number"}, {"type": "null"}],
+            "description": "m; null: no echo",
+        }
+    return schema
+
+
+def _record_json(record: BaseModel, kind: str) -> bytes:
+    """The record as its channel's JSON (bytes), no echo as ``null``."""
+    data: bytes = record.__pydantic_serializer__.to_json(record)
+    if kind in _NO_ECHO_KINDS:
+        data = data.replace(b"Infinity", b"null")
+    return data
+
+
+def log_line(record: BaseModel, ids: dict[str, int]) -> tuple[str, str, int] | None:
+    """``(name, words, level)`` of the ``/log`` line for ``record``, in the paper's
+    words, or ``None`` if it has none.  Levels are Foxglove's (2 info, 3 warning,
+    4 error, 1 debug)."""
+    if record.kind not in _LOGGED:  # type: ignore[attr-defined]
+        return None
+    if isinstance(record, Verdict):
+        level = 2 if record.outcome in (Outcome.ACCEPTED, Outcome.REJECTED) else 3
+        return record.client, record.log_line(), level
+    if isinstance(record, Decision):
+        winner = record.winner
+        if winner is None:
+            return "server", f"Decision {record.id}: nothing chosen", 1
+        losers = ", ".join(f"{s.command.name} from {s.client_id}" for s in record.losers)
+        words = f"Decision {record.id}: {winner.command.name} from {winner.client_id}"
+        words += f" {record.outcome}" if record.outcome is not None else ""
+        return "server", words + (f" over {losers}" if losers else ""), 1
+    if isinstance(record, Notice):
+        who = record.client or ""
+        if record.event == "control":
+            words = f"Control: client {ids.get(who, 0)} ({who})"
+        elif record.event == "emergency":
+            words = f"Emergency exit {who}: {record.detail or 'triggered'}"
+        else:
+            words = " ".join(p for p in (f"{record.event.capitalize()}:", who, record.detail) if p)
+        bad = record.event in ("emergency", "deadman", "crash", "stop-failed")
+        return "server", words, 4 if record.event == "stop-failed" else 3 if bad else 2
+    if isinstance(record, CollisionRecord):
+        return "simulator", f"Collision with {', '.join(record.walls)}", 3
+    if isinstance(record, TraceEnd):
+        return "run", f"Run ended at {record.time:.1f} s: {record.reason}", 2
+    return None
+
+
+_LOGGED = frozenset({"verdict", "decision", "notice", "collision", "end"})
+
+
+class FoxgloveChannels:
+    """Every channel of an MCAP trace, on one Foxglove SDK context, and the turning
+    of each record into its messages (:meth:`write`).
+
+    Records come in time order, the header first; each is written at once (no
+    buffering beyond the current piece of each path)."""
+
+    def __init__(self, context: foxglove.Context) -> None:
+        self._records = {
+            kind: foxglove.Channel(
+                RECORD_PREFIX + kind, schema=record_schema(model), context=context
+            )
+            for kind, model in _RECORD_MODELS.items()
+        }
+        self._world = fch.SceneUpdateChannel("/world", context=context)
+        self._tf = fch.FrameTransformsChannel("/tf", context=context)
+        self._paths = fch.SceneUpdateChannel("/paths", context=context)
+        self._sonar = fch.LaserScanChannel("/sonar", context=context)
+        self._infrared = fch.LaserScanChannel("/infrared", context=context)
+        self._bumpers = fch.SceneUpdateChannel("/bumpers", context=context)
+        self._log = fch.LogChannel("/log", context=context)
+        self._control = foxglove.Channel(
+            "/control", schema=ControlChange.model_json_schema(), context=context
+        )
+        levels = fm.LogLevel
+        self._levels = (levels.Unknown, levels.Debug, levels.Info, levels.Warning, levels.Error)
+        self._upright = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+        self._identity = fm.Pose(
+            position=fm.Vector3(x=0.0, y=0.0, z=0.0), orientation=self._upright
+        )
+        self._geometry = sensor_geometry()
+        self._header: TraceHeader | None = None
+        self._header_written = False
+        self._world_message: fm.SceneUpdate | None = None
+        self._start = Pose(0.0, 0.0, 0.0)
+        self._truth = True
+        self._ids: dict[str, int] = {}
+        self._priorities: dict[str, int] = {}
+        self._pieces: dict[str, list[tuple[float, float]]] = {"true": [], "odometry": []}
+        self._piece_started = 0.0
+        self._pieces_written = 0
+        self._closed = False
+        self._views: dict[str, Callable[[Any, float, int], None]] = {
+            "pose": self._on_pose_record,
+            "state": self._on_state,
+            "sonar": self._on_sonar,
+            "infrared": self._on_infrared,
+            "bumpers": self._on_bumpers,
+            "notice": self._on_notice,
+            "end": self._on_end,
+        }
+
+    # -- the entry point ------------------------------------------------------------
+
+    def write(self, record: BaseModel) -> None:
+        """Write ``record`` (any trace record) and the views it changes."""
+        kind: str = record.kind  # type: ignore[attr-defined]
+        if kind == "header":
+            self._on_header(record)  # type: ignore[arg-type]
+            return
+        time: float = record.decided_at if kind == "verdict" else record.time  # type: ignore[attr-defined]
+        if not self._header_written:
+            self._write_header(time)
+        ns = max(0, round(time * 1e9))
+        self._records[kind].base.log(_record_json(record, kind), ns)
+        view = self._views.get(kind)
+        if view is not None:
+            view(record, time, ns)
+        line = log_line(record, self._ids)
+        if line is not None:
+            name, words, level = line
+            message = fm.Log(
+                timestamp=fm.Timestamp.from_epoch_secs(time),
+                level=self._levels[level],
+                message=words,
+                name=name,
+            )
+            self._log.log(message, log_time=ns)
+
+    def _on_pose_record(self, record: PoseRecord, time: float, ns: int) -> None:
+        self._on_pose(time, ns, record.true_pose, record.odometry)
+
+    def _on_state(self, record: RobotState, time: float, ns: int) -> None:
+        if not self._truth:
+            self._on_pose(time, ns, None, record.pose)
+
+    def _on_sonar(self, record: SonarScan, time: float, ns: int) -> None:
+        self._sonar.log(self._scan(time, record.ranges, self._geometry.sonar), log_time=ns)
+
+    def _on_infrared(self, record: InfraredScan, time: float, ns: int) -> None:
+        self._infrared.log(self._scan(time, record.ranges, self._geometry.infrared), log_time=ns)
+
+    def _on_bumpers(self, record: BumperState, time: float, ns: int) -> None:
+        self._bumpers.log(self._bumper_scene(time, record.pressed), log_time=ns)
+
+    def _on_notice(self, record: Notice, time: float, ns: int) -> None:
+        if record.event in ("control", "idle", "stop"):
+            self._on_control(record, ns)
+
+    def _on_end(self, record: TraceEnd, time: float, ns: int) -> None:
+        self._flush_paths(time)
+
+    def close(self) -> None:
+        """End the last piece of each path; the channels stay until their context
+        goes."""
+        if not self._closed:
+            self._closed = True
+            if self._header is not None and not self._header_written:
+                self._write_header(0.0)
+            self._flush_paths(self._piece_started)
+
+    # -- the views ------------------------------------------------------------------
+
+    def _on_header(self, header: TraceHeader) -> None:
+        if self._header is not None:
+            raise ValueError("a trace has one header")
+        self._header = header
+        self._ids = {c.name: c.id for c in header.clients}
+        self._priorities = {c.name: c.priority for c in header.clients}
+        self._truth = header.robot == "sim"
+        if header.world is not None:
+            s = header.world.start
+            self._start = Pose(s.x, s.y, math.radians(s.heading_deg))
+
+    def _write_header(self, time: float) -> None:
+        """The header goes out with the first timed record, so a file's time range
+        is the run's (a real-time run's clock does not start at 0)."""
+        self._header_written = True
+        self._piece_started = time
+        if self._header is None:
+            raise ValueError("the header comes first")
+        self._records["header"].base.log(_record_json(self._header, "header"), _ns(time))
+        if self._header.world is not None:
+            self._world_message = self._world_scene(time, World(self._header.world))
+        self._republish(time)
+
+    def _on_pose(self, time: float, ns: int, truth: Pose | None, odometry: Pose) -> None:
+        """The frames: ``world -> robot`` is the truth; ``odom`` is where the
+        odometry starts (the world's start pose) and ``odom -> odometry`` the
+        odometry; without the truth (a serial robot) ``odom -> robot`` is the
+        odometry too."""
+        stamp = fm.Timestamp.from_epoch_secs(time)
+        robot = ("world", truth) if truth is not None else ("odom", odometry)
+        transforms = [self._transform(stamp, *robot, "robot")]
+        transforms.append(self._transform(stamp, "odom", odometry, "odometry"))
+        self._tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
+        if truth is not None:
+            self._pieces["true"].append((truth.x, truth.y))
+        self._pieces["odometry"].append((odometry.x, odometry.y))
+        if time - self._piece_started >= PATH_PIECE:
+            self._flush_paths(time)
+
+    def _transform(self, stamp: Any, parent: str, pose: Pose, child: str) -> fm.FrameTransform:
+        half = pose.heading / 2
+        return fm.FrameTransform(
+            timestamp=stamp,
+            parent_frame_id=parent,
+            child_frame_id=child,
+            translation=fm.Vector3(x=pose.x, y=pose.y, z=0.0),
+            rotation=fm.Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)),
+        )
+
+    def _republish(self, time: float) -> None:
+        """The world and the odometry's origin, again: a live viewer that joins late,
+        or a file opened at any time, has them within a path piece."""
+        ns = _ns(time)
+        stamp = fm.Timestamp.from_epoch_secs(time)
+        origin = self._transform(stamp, "world", self._start, "odom")
+        self._tf.log(fm.FrameTransforms(transforms=[origin]), log_time=ns)
+        if self._world_message is not None:
+            self._world.log(self._world_message, log_time=ns)
+
+    def _flush_paths(self, time: float) -> None:
+        pieces = [(name, points) for name, points in self._pieces.items() if len(points) > 1]
+        if pieces:
+            colours = {"true": (0.1, 0.4, 0.9), "odometry": (0.9, 0.5, 0.1)}
+            entities = [
+                fm.SceneEntity(
+                    timestamp=fm.Timestamp.from_epoch_secs(time),
+                    frame_id="world" if name == "true" else "odom",
+                    id=f"{name}-path-{self._pieces_written}",
+                    lines=[
+                        fm.LinePrimitive(
+                            type=fm.LinePrimitiveLineType.LineStrip,
+                            pose=self._identity,
+                            thickness=0.03,
+                            points=[fm.Point3(x=x, y=y, z=0.01) for x, y in points],
+                            color=fm.Color(
+                                r=colours[name][0], g=colours[name][1], b=colours[name][2], a=1.0
+                            ),
+                        )
+                    ],
+                    metadata=[fm.KeyValuePair(key="path", value=name)],
+                )
+                for name, points in pieces
+            ]
+            self._paths.log(fm.SceneUpdate(entities=entities), log_time=_ns(time))
+            self._pieces_written += 1
+        for points in self._pieces.values():  # the next piece goes on from here
+            del points[:-1]
+        self._piece_started = time
+        if self._header_written:
+            self._republish(time)
+
+    def _scan(self, time: float, ranges: Sequence[float], geometry: SensorGeometry) -> fm.LaserScan:
+        bearings, offsets = geometry
+        return fm.LaserScan(
+            timestamp=fm.Timestamp.from_epoch_secs(time),
+            frame_id="robot",
+            pose=self._identity,
+            start_angle=bearings[0],
+            end_angle=bearings[-1],
+            ranges=[
+                r + o if r != math.inf else math.nan for r, o in zip(ranges, offsets, strict=False)
+            ],
+        )
+
+    def _bumper_scene(self, time: float, pressed: Sequence[bool]) -> fm.SceneUpdate:
+        red, grey = fm.Color(r=0.9, g=0.1, b=0.1, a=1.0), fm.Color(r=0.5, g=0.5, b=0.5, a=0.5)
+        cubes = [
+            fm.CubePrimitive(
+                pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=0.1), orientation=self._upright),
+                size=fm.Vector3(x=max(w, 0.03), y=max(h, 0.03), z=0.1),
+                color=red if on else grey,
+            )
+            for (x, y, w, h), on in zip(self._geometry.bumpers, pressed, strict=False)
+        ]
+        body = fm.CubePrimitive(
+            pose=fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=0.05), orientation=self._upright),
+            size=fm.Vector3(x=BODY_LENGTH, y=BODY_WIDTH, z=0.1),
+            color=fm.Color(r=0.2, g=0.4, b=0.9, a=0.3),
+        )
+        return fm.SceneUpdate(
+            entities=[
+                fm.SceneEntity(
+                    timestamp=fm.Timestamp.from_epoch_secs(time),
+                    frame_id="robot",
+                    id="bumpers",
+                    frame_locked=True,
+                    cubes=[body, *cubes],
+                )
+            ]
+        )
+
+    def _world_scene(self, time: float, world: World) -> fm.SceneUpdate:
+        seg = world.segments
+        walls = [
+            fm.Point3(x=float(x), y=float(y), z=0.0)
+            for pair in zip(seg.a, seg.b, strict=True)
+            for x, y in pair
+        ]
+        texts, spheres = [], []
+
+        def marker(
+            x: float, y: float, text: str, colour: tuple[float, float, float], size: float
+        ) -> None:
+            at = fm.Pose(position=fm.Vector3(x=x, y=y, z=0.05), orientation=self._upright)
+            spheres.append(
+                fm.SpherePrimitive(
+                    pose=at,
+                    size=fm.Vector3(x=size, y=size, z=0.1),
+                    color=fm.Color(r=colour[0], g=colour[1], b=colour[2], a=0.6),
+                )
+            )
+            over = fm.Pose(position=fm.Vector3(x=x, y=y, z=0.4), orientation=self._upright)
+            texts.append(
+                fm.TextPrimitive(
+                    pose=over,
+                    billboard=True,
+                    font_size=14.0,
+                    scale_invariant=True,
+                    color=fm.Color(r=0.1, g=0.1, b=0.1, a=1.0),
+                    text=text,
+                )
+            )
+
+        for door in world.doors:
+            state = "open" if door.open else "closed"
+            colour = (0.1, 0.7, 0.2) if door.open else (0.6, 0.3, 0.1)
+            marker(
+                float(door.at[0]), float(door.at[1]), f"{door.label} ({state})", colour, door.width
+            )
+        if world.goal is not None:
+            marker(world.goal.x, world.goal.y, "goal", (0.95, 0.75, 0.1), 0.3)
+        marker(world.start.x, world.start.y, "start", (0.5, 0.5, 0.5), 0.2)
+        return fm.SceneUpdate(
+            entities=[
+                fm.SceneEntity(
+                    timestamp=fm.Timestamp.from_epoch_secs(time),
+                    frame_id="world",
+                    id="world",
+                    lines=[
+                        fm.LinePrimitive(
+                            type=fm.LinePrimitiveLineType.LineList,
+                            pose=self._identity,
+                            thickness=0.05,
+                            points=walls,
+                            color=fm.Color(r=0.1, g=0.1, b=0.1, a=1.0),
+                        )
+                    ],
+                    spheres=spheres,
+                    texts=texts,
+                    metadata=[fm.KeyValuePair(key="world", value=world.name)],
+                )
+            ]
+        )
+
+    def _on_control(self, notice: Notice, ns: int) -> None:
+        who = notice.client if notice.event == "control" and notice.client else None
+        change = ControlChange(
+            time=notice.time,
+            client=who or "idle",
+            client_id=self._ids.get(who, 0) if who else 0,
+            priority=self._priorities.get(who) if who else None,
+            event=notice.event,
+        )
+        self._control.base.log(change.model_dump_json().encode(), ns)
+
+
+def _ns(seconds: float) -> int:
+    return max(0, round(seconds * 1e9))
+
+
+# -- the file -----------------------------------------------------------------------
+
+
+class McapTraceWriter:
+    """Writes a trace as MCAP, record by record: ``write(record)`` (the header
+    first, the :class:`~.trace.TraceEnd` last), ``flush()`` (ends the current
+    chunk, so what was written so far survives the process), ``close()``; also a
+    context manager.  Overwrites ``path``."""
+
+    def __init__(self, path: str | Path, *, chunk_size: int = CHUNK_SIZE) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._context = foxglove.Context()
+        options = MCAPWriteOptions(
+            chunk_size=chunk_size, compression_threads=0, profile="commanding-sensors"
+        )
+        self._writer = foxglove.open_mcap(
+            self.path, allow_overwrite=True, context=self._context, writer_options=options
+        )
+        self._channels = FoxgloveChannels(self._context)
+        self._ended = False
+
+    def write(self, record: BaseModel) -> None:
+        if self._ended:
+            raise ValueError(f"{self.path}: a record after the end record")
+        self._channels.write(record)
+        self._ended = isinstance(record, TraceEnd)
+
+    def flush(self) -> None:
+        self._writer.flush()
+
+    def close(self) -> None:
+        self._channels.close()
+        self._writer.close()
+
+    def __enter__(self) -> McapTraceWriter:
+        return self
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def write_mcap_trace(
+    path: str | Path,
+    header: TraceHeader,
+    records: Iterable[BaseModel],
+    end: TraceEnd | None = None,
+) -> Path:
+    """:func:`~.trace.write_trace`, as MCAP: ``header``, ``records`` and last
+    ``end`` (without it the trace reads back as incomplete); returns the path."""
+    with McapTraceWriter(path) as writer:
+        writer.write(header)
+        for record in records:
+            if isinstance(record, TraceEnd):
+                raise ValueError("the end record goes in write_mcap_trace's end, not its records")
+            writer.write(record)
+        if end is not None:
+            writer.write(end)
+    return Path(path)
+
+
+def _messages(path: Path) -> Iterator[tuple[str, bytes]]:
+    """``(topic, data)`` of each record channel's message in file order, up to the
+    last complete chunk; raises :class:`_Cut` where the file stops making sense."""
+    broken = (mcap.exceptions.McapError, struct.error, ValueError, EOFError, zstandard.ZstdError)
+    topics: dict[int, str] = {}
+    with path.open("rb") as stream:
+        records = mcap.stream_reader.StreamReader(stream, validate_crcs=True).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return
+            except broken as error:
+                raise _Cut(str(error) or type(error).__name__) from None
+            if isinstance(record, mcap.records.Channel):
+                topics[record.id] = record.topic
+            elif isinstance(record, mcap.records.Message):
+                topic = topics.get(record.channel_id, "")
+                if topic.startswith(RECORD_PREFIX):
+                    yield topic, record.data
+
+
+class _Cut(Exception):
+    """The file ends (or breaks) before its footer."""
+
+
+def read_mcap_trace(path: str | Path) -> Trace:
+    """:func:`~.trace.read_trace` for an MCAP trace: the same :class:`Trace`.
+
+    A file cut short (a run killed mid-way) is read up to its last complete chunk
+    and raises :class:`McapTraceError` saying so, with those records in
+    ``error.trace``; a file cut exactly after the end record's chunk but before
+    the footer says so too."""
+    path = Path(path)
+    header: TraceHeader | None = None
+    records: list[AnyRecord] = []
+    end: TraceEnd | None = None
+    number = 0
+
+    def bad(why: str) -> McapTraceError:
+        partial = Trace(header, records, end) if header is not None else None
+        return McapTraceError(str(path), number, why, partial)
+
+    messages = _messages(path)
+    while True:
+        try:
+            topic, data = next(messages)
+        except StopIteration:
+            break
+        except _Cut as cut:
+            kept = f"the {len(records)} records of its complete chunks kept"
+            raise bad(f"cut short (not a whole MCAP file: {cut}); {kept}") from None
+        number += 1
+        kind = topic[len(RECORD_PREFIX) :]
+        if kind in _NO_ECHO_KINDS:
+            data = data.replace(b"null", b"Infinity")
+        try:
+            record = parse_record(data)
+        except (ValidationError, ValueError) as error:
+            raise bad(_why(error)) from None
+        if record.kind != kind:
+            raise bad(f"a {record.kind} record on {topic}")
+        if isinstance(record, TraceHeader):
+            if header is not None:
+                raise bad("a second header")
+            if record.version > TRACE_VERSION:
+                raise bad(f"trace version {record.version} is newer than {TRACE_VERSION}")
+            header = record
+        elif header is None:
+            raise bad("the first record is not a header")
+        elif end is not None:
+            raise bad("a record after the end record")
+        elif isinstance(record, TraceEnd):
+            end = record
+        else:
+            records.append(record)
+    if header is None:
+        raise McapTraceError(str(path), 1, "empty trace: no header", None)
+    return Trace(header, records, end)
