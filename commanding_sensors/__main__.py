@@ -1,8 +1,10 @@
 """``python -m commanding_sensors replay TRACE [--plot PATH]``: redraw a run's figure
-from its trace alone, and print what the trace holds.
+from its trace alone (JSON lines, or MCAP for a ``.mcap`` path), and print what
+the trace holds.
 
 Exit status: 0, the whole trace was drawn; 1, a partial trace was drawn (a bad line,
-whose error is printed as a warning, and the records before it; or no end record:
+whose error is printed as a warning, and the records before it; an MCAP file cut
+short, and the records of its complete chunks; or no end record:
 the run or the file was cut short) or no figure could be drawn; 2, nothing could be
 loaded (no file, no header)."""
 
@@ -20,8 +22,16 @@ from .tooling.trace import TraceError, read_trace
 
 def replay(trace_path: Path, plot: Path | None) -> int:
     status = 0
+    read = read_trace
+    if trace_path.suffix == ".mcap":
+        try:
+            from .tooling.mcap_trace import read_mcap_trace as read
+        except ImportError as error:
+            extra = 'pip install -e ".[foxglove]"'
+            print(f"error: MCAP traces need the foxglove extra ({error}): {extra}", file=sys.stderr)
+            return 2
     try:
-        trace = read_trace(trace_path)
+        trace = read(trace_path)
     except TraceError as error:
         if error.trace is None:
             print(f"error: {error}", file=sys.stderr)
@@ -67,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m commanding_sensors")
     commands = parser.add_subparsers(dest="command", required=True)
     rp = commands.add_parser("replay", help="redraw the figure of a trace")
-    rp.add_argument("trace", type=Path, help="a trace written with --trace (JSON lines)")
+    rp.add_argument("trace", type=Path, help="a trace written with --trace (JSON lines or .mcap)")
     rp.add_argument("--plot", type=Path, default=None, help="figure path (default: beside it)")
     args = parser.parse_args(argv)
     return replay(args.trace, args.plot)

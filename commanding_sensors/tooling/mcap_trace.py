@@ -107,11 +107,12 @@ _NO_ECHO_KINDS = frozenset({"sonar", "infrared"})
 
 class McapTraceError(TraceError):
     """An MCAP trace is cut short or holds a bad record.  ``line`` is the number
-    of the record (from 1) where reading stopped; ``trace`` holds the records
-    before it (``None`` if no header was read), as :class:`TraceError`'s do."""
+    of the record (from 1) where reading stopped (0 when the file itself is cut
+    short, not a record); ``trace`` holds the records before it (``None`` if no
+    header was read), as :class:`TraceError`'s do."""
 
     def __init__(self, path: str, record: int, why: str, trace: Trace | None) -> None:
-        ValueError.__init__(self, f"{path}, record {record}: {why}")
+        ValueError.__init__(self, f"{path}, record {record}: {why}" if record else f"{path}: {why}")
         self.path = path
         self.line = record
         self.trace = trace
@@ -687,8 +688,9 @@ def read_mcap_trace(path: str | Path) -> Trace:
         except StopIteration:
             break
         except _Cut as cut:
-            kept = f"the {len(records)} records of its complete chunks kept"
-            raise bad(f"cut short (not a whole MCAP file: {cut}); {kept}") from None
+            number = 0
+            why = f"cut short after {len(records) + (header is not None)} records ({cut})"
+            raise bad(why + ": the run or the file stopped; its complete chunks are read") from None
         number += 1
         kind = topic[len(RECORD_PREFIX) :]
         if kind in _NO_ECHO_KINDS:

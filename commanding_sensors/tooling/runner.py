@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import importlib.util
 import itertools
 import logging
 import math
@@ -194,13 +195,15 @@ async def run(
     quiet: bool = True,
     progress: bool = False,
     live: bool = False,
+    foxglove_port: int | None = None,
     partial: list[RunResult] | None = None,
 ) -> RunResult:
     """Run ``experiment`` once (inside a running loop of the right time mode).
 
     If the run is cancelled (Ctrl-C), what it collected so far is appended to
     ``partial`` as a result whose trace ends with reason ``interrupted``, and the
-    cancellation goes on."""
+    cancellation goes on.  ``foxglove_port`` serves the run live to Foxglove
+    (:mod:`.foxglove_live`; 0: any free port)."""
     world = World.from_toml(experiment.world)
     duration = experiment.duration if duration is None else duration
     kind, port, baud = parse_robot(robot)
@@ -267,6 +270,18 @@ async def run(
                 )
                 live_task = tasks.create_task(watched, name="live-view")
                 stack.callback(live_task.cancel)
+            if foxglove_port is not None:  # the records so far, then as they come
+                from .foxglove_live import FoxgloveLive
+
+                header = _header(
+                    experiment, seed, robot, world, start, roster, duration, realtime, sonar_noise
+                )
+                fox = await stack.enter_async_context(FoxgloveLive(header, port=foxglove_port))
+                print(f"Foxglove live view: {fox.url}", file=sys.stderr)
+                truth = sim.telemetry.records if kind == "sim" else []
+                sources = [(truth, _TRUTH), (tracing.readings, None), (records, None)]
+                fox_task = tasks.create_task(fox.follow(sources), name="foxglove-live")
+                stack.callback(fox_task.cancel)
             deadline = started + duration
             next_progress = started + 5.0
             while loop.time() < deadline:
@@ -316,23 +331,9 @@ def _result(
     loop = asyncio.get_running_loop()
     kind = "sim" if robot == "sim" else "serial"
     sim_seconds = loop.time() - started
-    header = TraceHeader(
-        experiment=experiment.name,
-        seed=seed,
-        robot=robot,
-        world=world.spec,
-        clients=tuple(roster),
-        config={
-            "duration": duration,
-            "realtime": realtime,
-            "sonar_noise": sonar_noise,
-            "start": list(start),
-        },
-    )
+    header = _header(experiment, seed, robot, world, start, roster, duration, realtime, sonar_noise)
     truth: list[AnyRecord] = (
-        [r for r in sim.telemetry.records if r.kind in ("pose", "collision", "placed")]
-        if kind == "sim"
-        else []
+        [r for r in sim.telemetry.records if r.kind in _TRUTH] if kind == "sim" else []
     )
     everything: list[AnyRecord] = [*truth, *tracing.readings, *records]
     everything.sort(key=_time_of)
@@ -346,6 +347,36 @@ def _result(
     )
     result.failures = experiment.check(result)
     return result
+
+
+_TRUTH = ("pose", "collision", "placed")
+"""The simulator's telemetry a trace keeps: what only the simulator knows."""
+
+
+def _header(
+    experiment: Experiment,
+    seed: int,
+    robot: str,
+    world: World,
+    start: Pose,
+    roster: list[ClientEntry],
+    duration: float,
+    realtime: bool,
+    sonar_noise: bool,
+) -> TraceHeader:
+    return TraceHeader(
+        experiment=experiment.name,
+        seed=seed,
+        robot=robot,
+        world=world.spec,
+        clients=tuple(roster),
+        config={
+            "duration": duration,
+            "realtime": realtime,
+            "sonar_noise": sonar_noise,
+            "start": list(start),
+        },
+    )
 
 
 def _odometry(server: Server) -> Pose:
@@ -425,7 +456,9 @@ def _parser(experiment: Experiment) -> argparse.ArgumentParser:
     )
     parser.add_argument("--robot", default="sim", help="sim (default) or serial:PORT[@BAUD]")
     parser.add_argument("--plot", type=Path, default=None, help="figure path (PNG)")
-    parser.add_argument("--trace", type=Path, default=None, help="trace path (JSON lines)")
+    parser.add_argument(
+        "--trace", type=Path, default=None, help="trace path (JSON lines; MCAP if it ends in .mcap)"
+    )
     parser.add_argument(
         "--out",
         type=Path,
@@ -433,6 +466,14 @@ def _parser(experiment: Experiment) -> argparse.ArgumentParser:
         help="folder for the default trace and figure (default ./out)",
     )
     parser.add_argument("--quiet", action="store_true", help="only the summary")
+    parser.add_argument(
+        "--live",
+        action="store_true",
+        help="with --realtime: serve the run to Foxglove on ws://127.0.0.1:PORT",
+    )
+    parser.add_argument(
+        "--live-port", type=int, default=8765, help="the --live port (default 8765; 0: any)"
+    )
     parser.add_argument("--no-noise", action="store_true", help="turn sonar noise off")
     return parser
 
@@ -447,6 +488,14 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
         parse_robot(args.robot)
     except ValueError as error:
         print(error, file=sys.stderr)
+        return 2
+    if args.live and not args.realtime and args.robot == "sim":
+        print("--live: only for a run in real time (--realtime)", file=sys.stderr)
+        return 2
+    foxglove = args.live or (args.trace is not None and args.trace.suffix == ".mcap")
+    if foxglove and not all(importlib.util.find_spec(m) for m in ("foxglove", "mcap")):
+        extra = 'pip install -e ".[foxglove]"'
+        print(f"MCAP traces and --live need the foxglove extra: {extra}", file=sys.stderr)
         return 2
     if args.robot != "sim":
         seconds = args.duration or experiment.duration
@@ -468,6 +517,7 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
             quiet=args.quiet,
             progress=args.realtime or args.robot != "sim",
             live=args.realtime and not args.quiet,
+            foxglove_port=args.live_port if args.live else None,
         )
     except (RobotError, WorldError) as error:
         print(f"error: {error}", file=sys.stderr)
@@ -479,7 +529,10 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
         print("interrupted: writing what was collected", file=sys.stderr)
     trace_path = args.trace or args.out / f"{experiment.name}-seed{args.seed}.jsonl"
     trace = result.trace
-    result.trace_path = write_trace(trace_path, trace.header, trace.records, end=trace.end)
+    write = write_trace
+    if trace_path.suffix == ".mcap":
+        from .mcap_trace import write_mcap_trace as write
+    result.trace_path = write(trace_path, trace.header, trace.records, end=trace.end)
     plot_path = args.plot or trace_path.with_suffix(".png")
     print(summary(result))
     print(f"trace: {result.trace_path}")
