@@ -312,7 +312,7 @@ class FoxgloveChannels:
         time: float = record.decided_at if kind == "verdict" else record.time  # type: ignore[attr-defined]
         if not self._header_written:
             self._write_header(time)
-        ns = max(0, round(time * 1e9))
+        ns = _ns(time)
         self._records[kind].base.log(_record_json(record, kind), ns)
         view = self._views.get(kind)
         if view is not None:
@@ -321,7 +321,7 @@ class FoxgloveChannels:
         if line is not None:
             name, words, level = line
             message = fm.Log(
-                timestamp=fm.Timestamp.from_epoch_secs(time),
+                timestamp=_stamp(time),
                 level=self._levels[level],
                 message=words,
                 name=name,
@@ -390,7 +390,7 @@ class FoxgloveChannels:
         odometry starts (the world's start pose) and ``odom -> odometry`` the
         odometry; without the truth (a serial robot) ``odom -> robot`` is the
         odometry too."""
-        stamp = fm.Timestamp.from_epoch_secs(time)
+        stamp = _stamp(time)
         robot = ("world", truth) if truth is not None else ("odom", odometry)
         transforms = [self._transform(stamp, *robot, "robot")]
         transforms.append(self._transform(stamp, "odom", odometry, "odometry"))
@@ -415,7 +415,7 @@ class FoxgloveChannels:
         """The world and the odometry's origin, again: a live viewer that joins late,
         or a file opened at any time, has them within a path piece."""
         ns = _ns(time)
-        stamp = fm.Timestamp.from_epoch_secs(time)
+        stamp = _stamp(time)
         origin = self._transform(stamp, "world", self._start, "odom")
         self._tf.log(fm.FrameTransforms(transforms=[origin]), log_time=ns)
         if self._world_message is not None:
@@ -427,7 +427,7 @@ class FoxgloveChannels:
             colours = {"true": (0.1, 0.4, 0.9), "odometry": (0.9, 0.5, 0.1)}
             entities = [
                 fm.SceneEntity(
-                    timestamp=fm.Timestamp.from_epoch_secs(time),
+                    timestamp=_stamp(time),
                     frame_id="world" if name == "true" else "odom",
                     id=f"{name}-path-{self._pieces_written}",
                     lines=[
@@ -447,16 +447,15 @@ class FoxgloveChannels:
             ]
             self._paths.log(fm.SceneUpdate(entities=entities), log_time=_ns(time))
             self._pieces_written += 1
+            self._republish(time)
         for points in self._pieces.values():  # the next piece goes on from here
             del points[:-1]
         self._piece_started = time
-        if self._header_written:
-            self._republish(time)
 
     def _scan(self, time: float, ranges: Sequence[float], geometry: SensorGeometry) -> fm.LaserScan:
         bearings, offsets = geometry
         return fm.LaserScan(
-            timestamp=fm.Timestamp.from_epoch_secs(time),
+            timestamp=_stamp(time),
             frame_id="robot",
             pose=self._identity,
             start_angle=bearings[0],
@@ -484,7 +483,7 @@ class FoxgloveChannels:
         return fm.SceneUpdate(
             entities=[
                 fm.SceneEntity(
-                    timestamp=fm.Timestamp.from_epoch_secs(time),
+                    timestamp=_stamp(time),
                     frame_id="robot",
                     id="bumpers",
                     frame_locked=True,
@@ -537,7 +536,7 @@ class FoxgloveChannels:
         return fm.SceneUpdate(
             entities=[
                 fm.SceneEntity(
-                    timestamp=fm.Timestamp.from_epoch_secs(time),
+                    timestamp=_stamp(time),
                     frame_id="world",
                     id="world",
                     lines=[
@@ -569,7 +568,14 @@ class FoxgloveChannels:
 
 
 def _ns(seconds: float) -> int:
+    """Robot seconds as an MCAP log time (ns)."""
     return max(0, round(seconds * 1e9))
+
+
+def _stamp(seconds: float) -> fm.Timestamp:
+    """Robot seconds as a message's timestamp: the very nanoseconds of its log time."""
+    ns = _ns(seconds)
+    return fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
 
 
 # -- the file -----------------------------------------------------------------------

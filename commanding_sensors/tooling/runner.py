@@ -271,7 +271,7 @@ async def run(
                 live_task = tasks.create_task(watched, name="live-view")
                 stack.callback(live_task.cancel)
             if foxglove_port is not None:  # the records so far, then as they come
-                from .foxglove_live import FoxgloveLive
+                from .foxglove_live import FoxgloveLive, Source
 
                 header = _header(
                     experiment, seed, robot, world, start, roster, duration, realtime, sonar_noise
@@ -279,7 +279,7 @@ async def run(
                 fox = await stack.enter_async_context(FoxgloveLive(header, port=foxglove_port))
                 print(f"Foxglove live view: {fox.url}", file=sys.stderr)
                 truth = sim.telemetry.records if kind == "sim" else []
-                sources = [(truth, _TRUTH), (tracing.readings, None), (records, None)]
+                sources: list[Source] = [(truth, _TRUTH), (tracing.readings, None), (records, None)]
                 fox_task = tasks.create_task(fox.follow(sources), name="foxglove-live")
                 stack.callback(fox_task.cancel)
             deadline = started + duration
