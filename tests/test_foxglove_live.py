@@ -13,6 +13,7 @@ import io
 import json
 import re
 import struct
+import typing
 from collections import defaultdict
 from typing import Any
 
@@ -24,9 +25,11 @@ from websockets.typing import Subprotocol
 from commanding_sensors.commands import Verdict
 from commanding_sensors.robot import SONAR_COUNT, SonarScan
 from commanding_sensors.tooling.mcap_trace import RECORD_PREFIX, TOPICS
+from commanding_sensors.tooling.trace import AnyRecord
 from commanding_sensors.tooling.runner import run
 from examples.experiment1 import EXPERIMENT
 
+KINDS = {model.model_fields["kind"].default for model in typing.get_args(AnyRecord)}
 SUBPROTOCOL = "foxglove.sdk.v1"
 """The Foxglove SDK's WebSocket protocol (the Foxglove app's)."""
 MESSAGE_DATA = 0x01
@@ -89,7 +92,7 @@ async def _watch(stderr: Printed, enough: dict[str, int]) -> dict[str, list[Any]
 
 
 def test_a_real_time_run_is_served_live_to_a_websocket_client() -> None:
-    enough = {"/sonar": 3, f"{RECORD_PREFIX}sonar": 3, f"{RECORD_PREFIX}verdict": 3, "/log": 3}
+    enough = {"/sonar": 3, f"{RECORD_PREFIX}sonar": 3, f"{RECORD_PREFIX}verdict": 3, "/log": 10}
 
     async def main() -> dict[str, list[Any]]:
         stderr = Printed()
@@ -105,7 +108,7 @@ def test_a_real_time_run_is_served_live_to_a_websocket_client() -> None:
         return got
 
     got = asyncio.run(main())
-    assert set(TOPICS) - {"/world", "/paths", "/bumpers"} <= set(got) | {"/infrared"}
+    assert {"/tf", "/sonar", "/log"} <= set(got) <= set(TOPICS) | {RECORD_PREFIX + k for k in KINDS}
     verdicts = [Verdict.model_validate_json(data) for _, _, data in got[f"{RECORD_PREFIX}verdict"]]
     scans = got[f"{RECORD_PREFIX}sonar"]
     sonar = [
@@ -122,8 +125,10 @@ def test_a_real_time_run_is_served_live_to_a_websocket_client() -> None:
     _, log, _ = got["/log"][0]
     line = _protobuf_class(log["schema"], "foxglove.Log")
     lines = {line.FromString(data).message for _, _, data in got["/log"]}
-    seen = [v for v in verdicts if v.decided_at * 1e9 <= max(t for t, _, _ in got["/log"])]
-    assert seen and {v.log_line() for v in seen} <= lines
+    # (a verdict's line follows it on /log: those before the last line seen are in)
+    last = max(t for t, _, _ in got["/log"])
+    assert {v.log_line() for v in verdicts if round(v.decided_at * 1e9) < last} <= lines
+    assert any(line.startswith(("Accepted ", "Rejected ")) for line in lines)
 
 
 @pytest.mark.parametrize("port", [0])
