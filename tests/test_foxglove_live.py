@@ -25,8 +25,8 @@ from websockets.typing import Subprotocol
 from commanding_sensors.commands import Verdict
 from commanding_sensors.robot import SONAR_COUNT, SonarScan
 from commanding_sensors.tooling.mcap_trace import RECORD_PREFIX, TOPICS
-from commanding_sensors.tooling.trace import AnyRecord
 from commanding_sensors.tooling.runner import run
+from commanding_sensors.tooling.trace import AnyRecord
 from examples.experiment1 import EXPERIMENT
 
 KINDS = {model.model_fields["kind"].default for model in typing.get_args(AnyRecord)}
