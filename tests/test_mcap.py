@@ -134,7 +134,7 @@ def _expected_counts(trace: Trace, pieces: int) -> dict[str, int]:
         "/control": control,
         # a transform per pose, and the odometry's origin with the world at the
         # start and with every piece of the paths
-        "/tf": kinds["pose"] + 1 + pieces,
+        "/tf": kinds["pose"] + kinds["state"] + 1 + pieces,
         "/world": 1 + pieces,
         "/paths": pieces,
     }
@@ -220,15 +220,22 @@ def test_the_views_show_the_world_the_frames_the_scans_and_the_log(
     assert len(world.lines[0].points) == 2 * len(segments.a)  # every wall, a line each
     labels = [t.text for t in world.texts]
     assert "start" in labels and any("door" in t for t in labels)
-    # the frames: the truth, the odometry's origin, the odometry
-    first, pose = read.on("/tf")[1], trace.of_kind("pose")[0]
-    robot, odometry = first.transforms
-    assert (robot.parent_frame_id, robot.child_frame_id) == ("world", "robot")
-    assert (odometry.parent_frame_id, odometry.child_frame_id) == ("odom", "odometry")
-    assert robot.translation.x == pytest.approx(pose.true_pose.x)
-    assert 2 * math.atan2(robot.rotation.z, robot.rotation.w) == pytest.approx(
-        pose.true_pose.heading
-    )
+    # the frames: the truth, the odometry's origin (the start), the odometry
+    frames = [t for m in read.on("/tf") for t in m.transforms]
+    robot = [t for t in frames if t.child_frame_id == "robot"]
+    odometry = [t for t in frames if t.child_frame_id == "odometry"]
+    origin = [t for t in frames if t.child_frame_id == "odom"]
+    poses, states = trace.of_kind("pose"), trace.of_kind("state")
+    assert len(robot) == len(poses) and len(odometry) == len(states)
+    assert {t.parent_frame_id for t in robot} == {"world"}
+    assert {t.parent_frame_id for t in odometry} == {"odom"}
+    assert origin and {t.parent_frame_id for t in origin} == {"world"}
+    assert origin[0].translation.x == pytest.approx(World(trace.header.world).start.x)
+    for transform, pose in zip(robot, poses, strict=True):
+        assert transform.translation.x == pytest.approx(pose.true_pose.x)
+        heading = 2 * math.atan2(transform.rotation.z, transform.rotation.w)
+        assert math.remainder(heading - pose.true_pose.heading, math.tau) == pytest.approx(0)
+    assert odometry[-1].translation.y == pytest.approx(states[-1].pose.y)
     # the sonar ring from the robot frame, ranges from its centre, no echo as NaN
     scans, sonar = read.on("/sonar"), trace.of_kind("sonar")
     bearings, offsets = sensor_geometry().sonar
@@ -286,7 +293,7 @@ def test_a_serial_robot_has_no_truth_and_its_robot_frame_is_the_odometry(
     states = trace.of_kind("state")
     frames = [t for t in read.on("/tf") if len(t.transforms) == 2]
     assert len(frames) == len(states)
-    robot, _ = frames[-1].transforms
+    _, robot = frames[-1].transforms
     assert (robot.parent_frame_id, robot.child_frame_id) == ("odom", "robot")
     assert robot.translation.x == pytest.approx(states[-1].pose.x)
     assert read_mcap_trace(path).records == records

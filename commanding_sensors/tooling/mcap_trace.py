@@ -270,6 +270,7 @@ class FoxgloveChannels:
         self._infrared = fch.LaserScanChannel("/infrared", context=context)
         self._bumpers = fch.SceneUpdateChannel("/bumpers", context=context)
         self._log = fch.LogChannel("/log", context=context)
+        self._bases = {kind: channel.base for kind, channel in self._records.items()}
         self._control = foxglove.Channel(
             "/control", schema=ControlChange.model_json_schema(), context=context
         )
@@ -291,7 +292,7 @@ class FoxgloveChannels:
         self._piece_started = 0.0
         self._pieces_written = 0
         self._closed = False
-        self._views: dict[str, Callable[[Any, float, int], None]] = {
+        self._views: dict[str, Callable[[Any, float, int, fm.Timestamp], None]] = {
             "pose": self._on_pose_record,
             "state": self._on_state,
             "sonar": self._on_sonar,
@@ -313,42 +314,49 @@ class FoxgloveChannels:
         if not self._header_written:
             self._write_header(time)
         ns = _ns(time)
-        self._records[kind].base.log(_record_json(record, kind), ns)
+        stamp = fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+        self._bases[kind].log(_record_json(record, kind), ns)
         view = self._views.get(kind)
         if view is not None:
-            view(record, time, ns)
+            view(record, time, ns, stamp)
         line = log_line(record, self._ids)
         if line is not None:
             name, words, level = line
             message = fm.Log(
-                timestamp=_stamp(time),
+                timestamp=stamp,
                 level=self._levels[level],
                 message=words,
                 name=name,
             )
             self._log.log(message, log_time=ns)
 
-    def _on_pose_record(self, record: PoseRecord, time: float, ns: int) -> None:
-        self._on_pose(time, ns, record.true_pose, record.odometry)
+    def _on_pose_record(
+        self, record: PoseRecord, time: float, ns: int, stamp: fm.Timestamp
+    ) -> None:
+        truth = record.true_pose
+        self._frames(time, ns, stamp, [("world", truth, "robot")], "true", truth)
 
-    def _on_state(self, record: RobotState, time: float, ns: int) -> None:
+    def _on_state(self, record: RobotState, time: float, ns: int, stamp: fm.Timestamp) -> None:
+        odometry = record.pose
+        frames = [("odom", odometry, "odometry")]
         if not self._truth:
-            self._on_pose(time, ns, None, record.pose)
+            frames.append(("odom", odometry, "robot"))
+        self._frames(time, ns, stamp, frames, "odometry", odometry)
 
-    def _on_sonar(self, record: SonarScan, time: float, ns: int) -> None:
-        self._sonar.log(self._scan(time, record.ranges, self._geometry.sonar), log_time=ns)
+    def _on_sonar(self, record: SonarScan, time: float, ns: int, stamp: fm.Timestamp) -> None:
+        self._sonar.log(self._scan(stamp, record.ranges, self._geometry.sonar), log_time=ns)
 
-    def _on_infrared(self, record: InfraredScan, time: float, ns: int) -> None:
-        self._infrared.log(self._scan(time, record.ranges, self._geometry.infrared), log_time=ns)
+    def _on_infrared(self, record: InfraredScan, time: float, ns: int, stamp: fm.Timestamp) -> None:
+        self._infrared.log(self._scan(stamp, record.ranges, self._geometry.infrared), log_time=ns)
 
-    def _on_bumpers(self, record: BumperState, time: float, ns: int) -> None:
+    def _on_bumpers(self, record: BumperState, time: float, ns: int, stamp: fm.Timestamp) -> None:
         self._bumpers.log(self._bumper_scene(time, record.pressed), log_time=ns)
 
-    def _on_notice(self, record: Notice, time: float, ns: int) -> None:
+    def _on_notice(self, record: Notice, time: float, ns: int, stamp: fm.Timestamp) -> None:
         if record.event in ("control", "idle", "stop"):
             self._on_control(record, ns)
 
-    def _on_end(self, record: TraceEnd, time: float, ns: int) -> None:
+    def _on_end(self, record: TraceEnd, time: float, ns: int, stamp: fm.Timestamp) -> None:
         self._flush_paths(time)
 
     def close(self) -> None:
@@ -385,19 +393,23 @@ class FoxgloveChannels:
             self._world_message = self._world_scene(time, World(self._header.world))
         self._republish(time)
 
-    def _on_pose(self, time: float, ns: int, truth: Pose | None, odometry: Pose) -> None:
-        """The frames: ``world -> robot`` is the truth; ``odom`` is where the
-        odometry starts (the world's start pose) and ``odom -> odometry`` the
-        odometry; without the truth (a serial robot) ``odom -> robot`` is the
-        odometry too."""
-        stamp = _stamp(time)
-        robot = ("world", truth) if truth is not None else ("odom", odometry)
-        transforms = [self._transform(stamp, *robot, "robot")]
-        transforms.append(self._transform(stamp, "odom", odometry, "odometry"))
+    def _frames(
+        self,
+        time: float,
+        ns: int,
+        stamp: fm.Timestamp,
+        frames: list[tuple[str, Pose, str]],
+        path: str,
+        pose: Pose,
+    ) -> None:
+        """The frames, each ``(parent, pose, child)``: ``world -> robot`` is the
+        truth (from the simulator's pose records); ``odom`` is where the odometry
+        starts (the world's start pose), ``odom -> odometry`` the odometry the
+        robot reports (its state readings); without the truth (a serial robot)
+        ``odom -> robot`` is the odometry too.  ``pose`` goes on ``path``."""
+        transforms = [self._transform(stamp, *frame) for frame in frames]
         self._tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
-        if truth is not None:
-            self._pieces["true"].append((truth.x, truth.y))
-        self._pieces["odometry"].append((odometry.x, odometry.y))
+        self._pieces[path].append((pose.x, pose.y))
         if time - self._piece_started >= PATH_PIECE:
             self._flush_paths(time)
 
@@ -452,10 +464,12 @@ class FoxgloveChannels:
             del points[:-1]
         self._piece_started = time
 
-    def _scan(self, time: float, ranges: Sequence[float], geometry: SensorGeometry) -> fm.LaserScan:
+    def _scan(
+        self, stamp: fm.Timestamp, ranges: Sequence[float], geometry: SensorGeometry
+    ) -> fm.LaserScan:
         bearings, offsets = geometry
         return fm.LaserScan(
-            timestamp=_stamp(time),
+            timestamp=stamp,
             frame_id="robot",
             pose=self._identity,
             start_angle=bearings[0],
@@ -591,8 +605,13 @@ class McapTraceWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._context = foxglove.Context()
+        # zstd at level 1: as small as the default level here, and faster; on the
+        # writing thread, as a run on a busy machine gains nothing from more.
         options = MCAPWriteOptions(
-            chunk_size=chunk_size, compression_threads=0, profile="commanding-sensors"
+            chunk_size=chunk_size,
+            compression_level=1,
+            compression_threads=0,
+            profile="commanding-sensors",
         )
         self._writer = foxglove.open_mcap(
             self.path, allow_overwrite=True, context=self._context, writer_options=options
