@@ -22,12 +22,13 @@ from types import TracebackType
 from typing import Any
 
 import foxglove
+import foxglove.layouts as fl
 from pydantic import BaseModel
 
-from .mcap_trace import FoxgloveChannels
+from .mcap_trace import RECORD_PREFIX, FoxgloveChannels
 from .trace import TraceHeader
 
-__all__ = ["DEFAULT_PORT", "FoxgloveLive", "Source"]
+__all__ = ["DEFAULT_PORT", "FoxgloveLive", "Source", "layout"]
 
 DEFAULT_PORT = 8765
 """Foxglove's own default for a WebSocket connection."""
@@ -121,3 +122,77 @@ class FoxgloveLive:
 def _time_of(record: Any) -> float:
     value: float = record.decided_at if record.kind == "verdict" else record.time
     return value
+
+
+def layout() -> fl.Layout:
+    """The Foxglove layout shipped as ``docs/foxglove-layout.json`` (written with
+    the SDK's own layout types, so Foxglove reads it): the map, the sonar view
+    around the robot, the log, and who had control with the robot's speeds."""
+    scans = fl.BaseRendererLaserScanTopicSettings(
+        visible=True, point_size=6.0, color_mode="flat", flat_color="#e0442b", decay_time=0.0
+    )
+    infrared = fl.BaseRendererLaserScanTopicSettings(
+        visible=True, point_size=8.0, color_mode="flat", flat_color="#8f2bd9", decay_time=0.0
+    )
+    scene = fl.BaseRendererSceneUpdateTopicSettings(visible=True)
+    seen: dict[str, fl.BaseRendererTopicSettings] = {
+        "/world": scene,
+        "/paths": scene,
+        "/bumpers": scene,
+        "/sonar": scans,
+        "/infrared": infrared,
+    }
+    top_down = fl.ThreeDeeCameraState(perspective=False, distance=30.0, phi=0.0)
+    map_view = fl.ThreeDeePanel(
+        title="Map: the world, the paths, the robot's sonar",
+        config=fl.ThreeDeeConfig(
+            fixed_frame="world", follow_tf="world", camera_state=top_down, topics=seen
+        ),
+    )
+    around = fl.ThreeDeeCameraState(perspective=False, distance=8.0, phi=0.0)
+    sonar_view = fl.ThreeDeePanel(
+        title="Sonar view: the ring, the infrared and the bumpers around the robot",
+        config=fl.ThreeDeeConfig(
+            fixed_frame="world",
+            follow_tf="robot",
+            follow_mode="follow-pose",
+            camera_state=around,
+            topics={t: v for t, v in seen.items() if t != "/paths"},
+        ),
+    )
+    log = fl.LogPanel(
+        title="Log: verdicts, decisions, notices",
+        config=fl.LogConfig(topic_to_render="/log", show_name=True, show_level=True),
+    )
+    control = fl.StateTransitionsPanel(
+        title="Who had control",
+        config=fl.StateTransitionsConfig(
+            paths=[fl.StateTransitionsSeries(value="/control.client", label="in control")]
+        ),
+    )
+    state = f"{RECORD_PREFIX}state"
+    speeds = fl.PlotPanel(
+        title="Who had control (client number, 0: nobody) and the robot's speeds",
+        config=fl.PlotConfig(
+            paths=[
+                fl.PlotSeries(
+                    value="/control.client_id", label="client in control", line_interpolation="step"
+                ),
+                fl.PlotSeries(value=f"{state}.linear", label="linear m/s"),
+                fl.PlotSeries(value=f"{state}.angular", label="angular rad/s"),
+            ],
+            show_legend=True,
+        ),
+    )
+
+    def split(direction: Any, *panels: tuple[float, fl.Content]) -> fl.SplitContainer:
+        items = [fl.SplitItem(proportion=p, content=c) for p, c in panels]
+        return fl.SplitContainer(direction=direction, items=items)
+
+    return fl.Layout(
+        content=split(
+            "row",
+            (3.0, split("column", (3.0, map_view), (2.0, log))),
+            (2.0, split("column", (2.0, sonar_view), (1.0, control), (1.5, speeds))),
+        )
+    )
