@@ -96,7 +96,7 @@ scene entity, so the file grows with the path, not with its square."""
 
 CHUNK_SIZE = 256 * 1024
 """bytes (uncompressed) of an MCAP chunk: a run killed mid-way loses at most the
-chunk it was filling (about ten seconds of robot time)."""
+chunk it was filling (about a quarter of a minute of experiment 1's robot time)."""
 
 _RECORD_MODELS: dict[str, type[BaseModel]] = {
     model.model_fields["kind"].default: model for model in typing.get_args(AnyRecord)
