@@ -5,7 +5,8 @@ client in control.  For real-time runs on a machine with a display.
 no matplotlib; the run then carries on with files only.  The view redraws every
 ``period`` seconds from a task the caller owns; each redraw is a few milliseconds
 of matplotlib work on the event loop, which is why it is for real-time watching and
-never on in fast mode.
+never on in fast mode.  It stays for a machine without Foxglove; ``--live`` also
+serves the run to Foxglove (:mod:`.foxglove_live`), which needs no display here.
 """
 
 from __future__ import annotations
