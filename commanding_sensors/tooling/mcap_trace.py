@@ -8,8 +8,10 @@ Beside them it holds the views Foxglove draws with its well-known schemas, all
 stamped in robot time (the event loop's clock):
 
 ``/world``      SceneUpdate: the walls, the doors, the goal and the start
-``/tf``         FrameTransforms: ``world -> robot`` (the true pose on the
-                simulator, else the odometry) and ``world -> odometry``
+``/tf``         FrameTransforms: ``world -> robot`` (the true pose, on the
+                simulator), ``world -> odom`` (the start, where the odometry
+                begins), ``odom -> odometry`` (the odometry the robot reports;
+                over a serial link ``odom -> robot`` too)
 ``/paths``      SceneUpdate: the true path and the odometry path, a piece at a time
 ``/sonar``      LaserScan: the ring, from the robot frame
 ``/infrared``   LaserScan: the infrared sensors, from the robot frame
@@ -77,7 +79,6 @@ __all__ = [
     "McapTraceWriter",
     "SensorGeometry",
     "SensorLayout",
-    "is_mcap",
     "read_mcap_trace",
     "record_schema",
     "sensor_geometry",
@@ -130,11 +131,6 @@ class ControlChange(BaseModel):
     client_id: int
     priority: int | None = None
     event: str
-
-
-def is_mcap(path: str | Path) -> bool:
-    """True if ``path`` names an MCAP trace (its suffix is ``.mcap``)."""
-    return Path(path).suffix.lower() == ".mcap"
 
 
 # -- the robot's sensors, as Foxglove draws them -------------------------------------
@@ -388,7 +384,7 @@ class FoxgloveChannels:
         self._piece_started = time
         if self._header is None:
             raise ValueError("the header comes first")
-        self._records["header"].base.log(_record_json(self._header, "header"), _ns(time))
+        self._bases["header"].log(_record_json(self._header, "header"), _ns(time))
         if self._header.world is not None:
             self._world_message = self._world_scene(time, World(self._header.world))
         self._republish(time)
