@@ -315,7 +315,7 @@ class FoxgloveChannels:
         view = self._views.get(kind)
         if view is not None:
             view(record, time, ns, stamp)
-        line = log_line(record, self._ids)
+        line = log_line(record, self._ids) if kind in _LOGGED else None
         if line is not None:
             name, words, level = line
             message = fm.Log(
@@ -330,14 +330,23 @@ class FoxgloveChannels:
         self, record: PoseRecord, time: float, ns: int, stamp: fm.Timestamp
     ) -> None:
         truth = record.true_pose
-        self._frames(time, ns, stamp, [("world", truth, "robot")], "true", truth)
+        self._tf.log(
+            fm.FrameTransforms(transforms=[_transform(stamp, "world", truth, "robot")]),
+            log_time=ns,
+        )
+        self._pieces["true"].append((truth.x, truth.y))
+        if time - self._piece_started >= PATH_PIECE:
+            self._flush_paths(time)
 
     def _on_state(self, record: RobotState, time: float, ns: int, stamp: fm.Timestamp) -> None:
         odometry = record.pose
-        frames = [("odom", odometry, "odometry")]
+        transforms = [_transform(stamp, "odom", odometry, "odometry")]
         if not self._truth:
-            frames.append(("odom", odometry, "robot"))
-        self._frames(time, ns, stamp, frames, "odometry", odometry)
+            transforms.append(_transform(stamp, "odom", odometry, "robot"))
+        self._tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
+        self._pieces["odometry"].append((odometry.x, odometry.y))
+        if time - self._piece_started >= PATH_PIECE:
+            self._flush_paths(time)
 
     def _on_sonar(self, record: SonarScan, time: float, ns: int, stamp: fm.Timestamp) -> None:
         self._sonar.log(self._scan(stamp, record.ranges, self._geometry.sonar), log_time=ns)
@@ -389,42 +398,12 @@ class FoxgloveChannels:
             self._world_message = self._world_scene(time, World(self._header.world))
         self._republish(time)
 
-    def _frames(
-        self,
-        time: float,
-        ns: int,
-        stamp: fm.Timestamp,
-        frames: list[tuple[str, Pose, str]],
-        path: str,
-        pose: Pose,
-    ) -> None:
-        """The frames, each ``(parent, pose, child)``: ``world -> robot`` is the
-        truth (from the simulator's pose records); ``odom`` is where the odometry
-        starts (the world's start pose), ``odom -> odometry`` the odometry the
-        robot reports (its state readings); without the truth (a serial robot)
-        ``odom -> robot`` is the odometry too.  ``pose`` goes on ``path``."""
-        transforms = [self._transform(stamp, *frame) for frame in frames]
-        self._tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
-        self._pieces[path].append((pose.x, pose.y))
-        if time - self._piece_started >= PATH_PIECE:
-            self._flush_paths(time)
-
-    def _transform(self, stamp: Any, parent: str, pose: Pose, child: str) -> fm.FrameTransform:
-        half = pose.heading / 2
-        return fm.FrameTransform(
-            timestamp=stamp,
-            parent_frame_id=parent,
-            child_frame_id=child,
-            translation=fm.Vector3(x=pose.x, y=pose.y, z=0.0),
-            rotation=fm.Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)),
-        )
-
     def _republish(self, time: float) -> None:
         """The world and the odometry's origin, again: a live viewer that joins late,
         or a file opened at any time, has them within a path piece."""
         ns = _ns(time)
         stamp = _stamp(time)
-        origin = self._transform(stamp, "world", self._start, "odom")
+        origin = _transform(stamp, "world", self._start, "odom")
         self._tf.log(fm.FrameTransforms(transforms=[origin]), log_time=ns)
         if self._world_message is not None:
             self._world.log(self._world_message, log_time=ns)
@@ -575,6 +554,22 @@ class FoxgloveChannels:
             event=notice.event,
         )
         self._control.base.log(change.model_dump_json().encode(), ns)
+
+
+def _transform(stamp: fm.Timestamp, parent: str, pose: Pose, child: str) -> fm.FrameTransform:
+    """``child``'s frame at ``pose`` in ``parent``'s: the frames are ``world ->
+    robot``, the truth (from the simulator's pose records); ``world -> odom``, where
+    the odometry starts (the world's start pose); ``odom -> odometry``, the
+    odometry the robot reports (its state readings); without the truth (a serial
+    robot) ``odom -> robot`` is the odometry too."""
+    half = pose.heading / 2
+    return fm.FrameTransform(
+        timestamp=stamp,
+        parent_frame_id=parent,
+        child_frame_id=child,
+        translation=fm.Vector3(x=pose.x, y=pose.y),
+        rotation=fm.Quaternion(z=math.sin(half), w=math.cos(half)),
+    )
 
 
 def _ns(seconds: float) -> int:
