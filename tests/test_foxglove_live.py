@@ -12,6 +12,7 @@ import contextlib
 import io
 import json
 import re
+import socket
 import struct
 import typing
 from collections import defaultdict
@@ -150,3 +151,22 @@ def test_the_live_server_stops_with_the_run(port: int) -> None:
 
     with pytest.raises(OSError):
         asyncio.run(connect())
+
+
+def test_a_taken_port_leaves_the_run_going_without_the_live_view() -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+
+        async def main() -> tuple[str, Any]:
+            stderr = Printed()
+            with contextlib.redirect_stderr(stderr):
+                result = await run(
+                    EXPERIMENT, seed=1, duration=1.0, realtime=True, foxglove_port=port
+                )
+            return stderr.getvalue(), result
+
+        printed, result = asyncio.run(main())
+    assert f"Foxglove live view off (cannot serve on 127.0.0.1:{port}" in printed
+    assert result.trace.complete and result.trace.of_kind("sonar")

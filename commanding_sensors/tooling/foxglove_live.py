@@ -25,10 +25,11 @@ import foxglove
 import foxglove.layouts as fl
 from pydantic import BaseModel
 
+from ..errors import CommandingSensorsError
 from .mcap_trace import RECORD_PREFIX, FoxgloveChannels
 from .trace import TraceHeader
 
-__all__ = ["DEFAULT_PORT", "FoxgloveLive", "Source", "layout"]
+__all__ = ["DEFAULT_PORT", "FoxgloveLive", "LiveViewError", "Source", "layout"]
 
 DEFAULT_PORT = 8765
 """Foxglove's own default for a WebSocket connection."""
@@ -36,6 +37,10 @@ DEFAULT_PORT = 8765
 Source = tuple[Sequence[Any], Collection[str] | None]
 """A list (or deque) of records that only grows, and the kinds of its records to
 show (``None``: all)."""
+
+
+class LiveViewError(CommandingSensorsError, RuntimeError):
+    """The live view's server could not start (its port is taken, say)."""
 
 
 class FoxgloveLive:
@@ -47,12 +52,15 @@ class FoxgloveLive:
     ) -> None:
         self._context = foxglove.Context()
         self._channels = FoxgloveChannels(self._context)
-        self._server = foxglove.start_server(
-            name=f"commanding-sensors: {header.experiment}",
-            host=host,
-            port=port,
-            context=self._context,
-        )
+        try:
+            self._server = foxglove.start_server(
+                name=f"commanding-sensors: {header.experiment}",
+                host=host,
+                port=port,
+                context=self._context,
+            )
+        except RuntimeError as error:  # the SDK's FoxgloveError
+            raise LiveViewError(f"cannot serve on {host}:{port}: {error}") from None
         self.host = host
         self._closed = False
         self._channels.write(header)

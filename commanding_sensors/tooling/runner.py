@@ -271,17 +271,23 @@ async def run(
                 live_task = tasks.create_task(watched, name="live-view")
                 stack.callback(live_task.cancel)
             if foxglove_port is not None:  # the records so far, then as they come
-                from .foxglove_live import FoxgloveLive, Source
+                from .foxglove_live import FoxgloveLive, LiveViewError, Source
 
                 header = _header(
                     experiment, seed, robot, world, start, roster, duration, realtime, sonar_noise
                 )
-                fox = await stack.enter_async_context(FoxgloveLive(header, port=foxglove_port))
-                print(f"Foxglove live view: {fox.url}", file=sys.stderr)
-                truth = sim.telemetry.records if kind == "sim" else []
-                sources: list[Source] = [(truth, _TRUTH), (tracing.readings, None), (records, None)]
-                fox_task = tasks.create_task(fox.follow(sources), name="foxglove-live")
-                stack.callback(fox_task.cancel)
+                try:
+                    fox = FoxgloveLive(header, port=foxglove_port)
+                except LiveViewError as error:
+                    print(f"Foxglove live view off ({error})", file=sys.stderr)
+                else:
+                    await stack.enter_async_context(fox)
+                    print(f"Foxglove live view: {fox.url}", file=sys.stderr)
+                    truth = sim.telemetry.records if kind == "sim" else []
+                    sources: list[Source] = [(truth, _TRUTH), (tracing.readings, None)]
+                    sources.append((records, None))
+                    fox_task = tasks.create_task(fox.follow(sources), name="foxglove-live")
+                    stack.callback(fox_task.cancel)
             deadline = started + duration
             next_progress = started + 5.0
             while loop.time() < deadline:
