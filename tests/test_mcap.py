@@ -5,6 +5,7 @@ reader (its protobuf decoder for Foxglove's well-known schemas) and replayed."""
 from __future__ import annotations
 
 import asyncio
+import gc
 import itertools
 import json
 import math
@@ -12,6 +13,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+import foxglove
 import jsonschema
 import pytest
 from mcap.decoder import DecoderFactory as McapDecoderFactory
@@ -421,3 +423,17 @@ def test_an_experiment_writes_mcap_for_a_mcap_path(tmp_path: Path) -> None:
 def test_live_needs_real_time(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(EXPERIMENT, ["--live", "--quiet"]) == 2
     assert "--realtime" in capsys.readouterr().err
+
+
+def test_writing_many_traces_keeps_no_channel_alive(short_run: RunResult, tmp_path: Path) -> None:
+    """Bounded memory in a long-lived process (a campaign writing a trace a run)."""
+
+    def channels() -> int:
+        gc.collect()
+        return sum(isinstance(o, foxglove.Channel) for o in gc.get_objects())
+
+    trace = short_run.trace
+    before = channels()
+    for i in range(10):
+        write_mcap_trace(tmp_path / f"{i}.mcap", trace.header, trace.records[:50], end=trace.end)
+    assert channels() == before

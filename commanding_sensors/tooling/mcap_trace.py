@@ -44,6 +44,7 @@ from types import TracebackType
 from typing import Any
 
 import foxglove
+import foxglove.channel
 import mcap.exceptions
 import mcap.records
 import mcap.stream_reader
@@ -365,13 +366,20 @@ class FoxgloveChannels:
         self._flush_paths(time)
 
     def close(self) -> None:
-        """End the last piece of each path; the channels stay until their context
-        goes."""
+        """End the last piece of each path, and close the channels."""
         if not self._closed:
             self._closed = True
             if self._header is not None and not self._header_written:
                 self._write_header(0.0)
             self._flush_paths(self._piece_started)
+            json_channels = [*self._records.values(), self._control]
+            for channel in json_channels:
+                channel.close()
+            # The SDK keeps every JSON channel it makes in a module registry (for
+            # its foxglove.log); forgotten here, or each trace written would stay.
+            registry = getattr(foxglove.channel, "_channels_by_id", {})
+            for channel in json_channels:
+                registry.pop(channel.id(), None)
 
     # -- the views ------------------------------------------------------------------
 
