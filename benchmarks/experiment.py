@@ -4,9 +4,12 @@ and what writing its trace adds, the same run with the trace off and on.
 
 No figure.  Each run ends when the robot is through the hallway (or at the
 experiment's duration); then its trace is written as MCAP (the Foxglove SDK's
-writer) and as JSON lines, each timed alone and sized.  Three seeds make a pass;
-the best of three passes is reported for each time (the machine's load only ever
-adds).  Single thread.  Prints one JSON line.
+writer) and as JSON lines, each timed alone and sized.  What writing adds is its
+share of the experiment's wall time with the trace off (``run_sync`` from call to
+return); ``wall_ms_per_robot_second`` is the run's own time, as before.  Each of
+three seeds runs five times; each time reported is, per seed, the best of the
+five (the machine's load only ever adds), summed over the seeds.  Single thread.
+Prints one JSON line.
 
     python -m benchmarks.experiment
 """
@@ -24,31 +27,34 @@ from commanding_sensors.tooling.trace import write_trace
 from examples.experiment1 import EXPERIMENT
 
 
-def one_pass(seeds: tuple[int, ...], folder: Path) -> dict[str, float]:
-    """Wall seconds of the runs and of writing their traces, robot seconds, bytes
-    written and failed runs, summed over one run per seed."""
-    totals = dict.fromkeys(
-        ("wall", "robot", "failures", "mcap", "jsonl", "mcap_bytes", "jsonl_bytes"), 0.0
-    )
-    for seed in seeds:
-        result = run_sync(EXPERIMENT, seed=seed)
-        totals["wall"] += result.wall_seconds
-        totals["robot"] += result.sim_seconds
-        totals["failures"] += not result.success
-        trace = result.trace
-        for kind, write in (("mcap", write_mcap_trace), ("jsonl", write_trace)):
-            started = time.perf_counter()
-            path = write(folder / f"run.{kind}", trace.header, trace.records, end=trace.end)
-            totals[kind] += time.perf_counter() - started
-            totals[f"{kind}_bytes"] += path.stat().st_size
-    return totals
+def one_run(seed: int, folder: Path) -> dict[str, float]:
+    """The wall seconds of one run and of writing its trace both ways, its robot
+    seconds, the bytes written, and whether it failed."""
+    started = time.perf_counter()
+    result = run_sync(EXPERIMENT, seed=seed)
+    measured = {
+        "experiment": time.perf_counter() - started,
+        "wall": result.wall_seconds,
+        "robot": result.sim_seconds,
+        "failures": float(not result.success),
+    }
+    trace = result.trace
+    for kind, write in (("mcap", write_mcap_trace), ("jsonl", write_trace)):
+        started = time.perf_counter()
+        path = write(folder / f"run.{kind}", trace.header, trace.records, end=trace.end)
+        measured[kind] = time.perf_counter() - started
+        measured[f"{kind}_bytes"] = path.stat().st_size
+    return measured
 
 
-def main(seeds: tuple[int, ...] = (1, 2, 3), passes: int = 3) -> None:
+def main(seeds: tuple[int, ...] = (1, 2, 3), repeats: int = 5) -> None:
     with tempfile.TemporaryDirectory() as folder:
-        runs = [one_pass(seeds, Path(folder)) for _ in range(passes)]
-    best = {key: min(run[key] for run in runs) for key in runs[0]}
-    wall, robot_seconds = best["wall"], best["robot"]
+        runs = {seed: [one_run(seed, Path(folder)) for _ in range(repeats)] for seed in seeds}
+    best = {
+        key: sum(min(run[key] for run in runs[seed]) for seed in seeds)
+        for key in runs[seeds[0]][0]
+    }
+    wall, robot_seconds, experiment = best["wall"], best["robot"], best["experiment"]
     print(
         json.dumps(
             {
@@ -58,11 +64,12 @@ def main(seeds: tuple[int, ...] = (1, 2, 3), passes: int = 3) -> None:
                 "wall_seconds": round(wall, 2),
                 "wall_ms_per_robot_second": round(1000 * wall / robot_seconds, 2),
                 "failed_runs": int(best["failures"]),
+                "experiment_seconds": round(experiment, 2),
                 "mcap_write_seconds": round(best["mcap"], 3),
-                "mcap_adds_percent": round(100 * best["mcap"] / wall, 1),
+                "mcap_adds_percent": round(100 * best["mcap"] / experiment, 1),
                 "mcap_bytes": int(best["mcap_bytes"]),
                 "jsonl_write_seconds": round(best["jsonl"], 3),
-                "jsonl_adds_percent": round(100 * best["jsonl"] / wall, 1),
+                "jsonl_adds_percent": round(100 * best["jsonl"] / experiment, 1),
                 "jsonl_bytes": int(best["jsonl_bytes"]),
                 "mcap_size_of_jsonl": round(best["mcap_bytes"] / best["jsonl_bytes"], 2),
             }

@@ -238,14 +238,14 @@ def test_the_views_show_the_world_the_frames_the_scans_and_the_log(
         heading = 2 * math.atan2(transform.rotation.z, transform.rotation.w)
         assert math.remainder(heading - pose.true_pose.heading, math.tau) == pytest.approx(0)
     assert odometry[-1].translation.y == pytest.approx(states[-1].pose.y)
-    # the sonar ring from the robot frame, ranges from its centre, no echo as NaN
+    # the sonar ring from the robot frame, ranges from its centre, no echo infinite
     scans, sonar = read.on("/sonar"), trace.of_kind("sonar")
     bearings, offsets = sensor_geometry().sonar
     assert scans[0].frame_id == "robot" and len(scans[0].ranges) == SONAR_COUNT
     assert (scans[0].start_angle, scans[0].end_angle) == pytest.approx((bearings[0], bearings[-1]))
     for scan, record in zip(scans, sonar, strict=True):
         for drawn, r, offset in zip(scan.ranges, record.ranges, offsets, strict=True):
-            assert math.isnan(drawn) if r == math.inf else drawn == pytest.approx(r + offset)
+            assert drawn == r + offset
     # the log in the paper's words
     lines = [m.message for m in read.on("/log")]
     verdict = trace.verdicts[0]

@@ -450,6 +450,8 @@ class FoxgloveChannels:
     def _scan(
         self, stamp: fm.Timestamp, ranges: Sequence[float], geometry: SensorGeometry
     ) -> fm.LaserScan:
+        """A LaserScan from the body's centre: each range plus its sensor's offset;
+        no echo stays infinite (ROS's REP 117: nothing within range)."""
         bearings, offsets = geometry
         return fm.LaserScan(
             timestamp=stamp,
@@ -457,9 +459,7 @@ class FoxgloveChannels:
             pose=self._identity,
             start_angle=bearings[0],
             end_angle=bearings[-1],
-            ranges=[
-                r + o if r != math.inf else math.nan for r, o in zip(ranges, offsets, strict=False)
-            ],
+            ranges=[r + o for r, o in zip(ranges, offsets, strict=False)],
         )
 
     def _bumper_scene(self, time: float, pressed: Sequence[bool]) -> fm.SceneUpdate:
