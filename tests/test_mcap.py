@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import foxglove
+import foxglove.messages as fm
 import jsonschema
 import pytest
 from mcap.decoder import DecoderFactory as McapDecoderFactory
@@ -24,15 +25,18 @@ from mcap_protobuf.decoder import DecoderFactory
 from commanding_sensors import Server, World, clock
 from commanding_sensors.__main__ import main as cli
 from commanding_sensors.clients import Navigator
-from commanding_sensors.robot import SONAR_COUNT
+from commanding_sensors.robot import SONAR_COUNT, Pose
 from commanding_sensors.sensing import SensorHub
 from commanding_sensors.server import Decision
 from commanding_sensors.tooling.mcap_trace import (
     PATH_PIECE,
+    PATH_POINTS,
+    PATH_WHOLE,
     RECORD_PREFIX,
     TOPICS,
     McapTraceError,
     McapTraceWriter,
+    _Path,
     read_mcap_trace,
     sensor_geometry,
     write_mcap_trace,
@@ -120,7 +124,7 @@ class Read:
         return Counter(topic for topic, _, _ in self.messages)
 
 
-def _expected_counts(trace: Trace, pieces: int) -> dict[str, int]:
+def _expected_counts(trace: Trace, pieces: int, wholes: int) -> dict[str, int]:
     kinds = Counter(r.kind for r in trace.records)
     logged = kinds["verdict"] + kinds["decision"] + kinds["notice"] + kinds["collision"]
     control = sum(1 for n in trace.of_kind("notice") if n.event in ("control", "idle", "stop"))
@@ -134,11 +138,12 @@ def _expected_counts(trace: Trace, pieces: int) -> dict[str, int]:
         "/bumpers": kinds["bumpers"],
         "/log": logged + 1,  # and the end
         "/control": control,
-        # a transform per pose, and the odometry's origin with the world at the
-        # start and with every piece of the paths
+        # a transform per pose and per state, and the odometry's origin with the
+        # world at the start and with every recent part of the paths
         "/tf": kinds["pose"] + kinds["state"] + 1 + pieces,
         "/world": 1 + pieces,
-        "/paths": pieces,
+        "/paths/recent": pieces,
+        "/paths": wholes,
     }
 
 
@@ -157,9 +162,10 @@ def test_channels_schemas_and_counts_are_what_the_run_produced(
 ) -> None:
     run: RunResult = request.getfixturevalue(which)
     read = Read(_write(run, tmp_path / "run.mcap"))
-    pieces = read.counts["/paths"]
-    assert pieces >= run.sim_seconds / PATH_PIECE - 2
-    expected = _expected_counts(run.trace, pieces)
+    pieces, wholes = read.counts["/paths/recent"], read.counts["/paths"]
+    assert run.sim_seconds / PATH_PIECE - 2 <= pieces <= run.sim_seconds / PATH_PIECE + 2
+    assert run.sim_seconds / PATH_WHOLE <= wholes <= run.sim_seconds / PATH_WHOLE + 2
+    expected = _expected_counts(run.trace, pieces, wholes)
     assert dict(read.counts) == expected
     assert read.statistics == expected  # the file's own summary agrees
     assert set(TOPICS) <= set(read.schemas)
@@ -266,6 +272,57 @@ def test_the_views_show_the_world_the_frames_the_scans_and_the_log(
         "rotating",
         "stopped",
     )
+
+
+def _path(scenes: list[Any], name: str) -> list[tuple[float, float]]:
+    """The points of the path ``name`` in the last of ``scenes`` that has it."""
+    for scene in reversed(scenes):
+        for entity in scene.entities:
+            if entity.id.startswith(f"{name}-path"):
+                return [(p.x, p.y) for p in entity.lines[0].points]
+    return []
+
+
+def test_the_paths_are_whole_in_the_last_message_of_each_path_topic_at_any_time(
+    short_run: RunResult, mcap_file: Path
+) -> None:
+    """What a viewer shows after a jump in time: the last message of ``/paths``
+    and of ``/paths/recent`` before it, which together are the path so far."""
+    read = Read(mcap_file)
+    trace = short_run.trace
+    true = [(p.true_pose.x, p.true_pose.y) for p in trace.of_kind("pose")]
+    odometry = [(s.pose.x, s.pose.y) for s in trace.of_kind("state")]
+    assert _path(read.on("/paths"), "true") == true  # at the end: all of it
+    assert _path(read.on("/paths"), "odometry") == odometry
+    pose_ns = [round(p.time * 1e9) for p in trace.of_kind("pose")]
+    for when in (7.0, 21.0, 33.0):  # before, just after, and well after a whole one
+        ns = round(when * 1e9)
+        wholes = [m for t, m in _timed(read, "/paths") if t <= ns]
+        recents = [m for t, m in _timed(read, "/paths/recent") if t <= ns]
+        shown = _path(wholes, "true")
+        shown += _path(recents, "true")[1 if shown else 0 :]  # it goes on from the whole
+        sent = max(t for t, _ in _timed(read, "/paths/recent") if t <= ns)
+        assert shown == true[: len(shown)]  # the path, in order, from its start
+        assert len(shown) >= sum(t < sent for t in pose_ns)  # all of it, up to then
+
+
+def _timed(read: Read, topic: str) -> list[tuple[int, Any]]:
+    return [(t, m) for top, t, m in read.messages if top == topic]
+
+
+def test_a_long_path_is_thinned_to_a_bounded_message() -> None:
+    path = _Path("true", "world", (0.0, 0.0, 1.0), fm.Pose())
+    added = []
+    for i in range(3 * PATH_POINTS):
+        path.add(Pose(float(i), 0.0, 0.0))
+        added.append(path.recent[-1])
+        if i % 100 == 99:
+            path.consolidate()
+    assert PATH_POINTS // 2 <= len(path.whole) <= PATH_POINTS
+    order = {id(p): i for i, p in enumerate(added)}
+    kept = [order[id(p)] for p in path.whole]
+    assert kept == sorted(kept) and kept[-1] == len(added) - 1  # in order, the last kept
+    assert path.entity(fm.Timestamp(0, 0), whole=True).encode()  # a message Foxglove reads
 
 
 def test_a_contact_shows_on_the_bumpers_and_in_the_log(bump_run: RunResult, tmp_path: Path) -> None:

@@ -12,7 +12,8 @@ stamped in robot time (the event loop's clock):
                 simulator), ``world -> odom`` (the start, where the odometry
                 begins), ``odom -> odometry`` (the odometry the robot reports;
                 over a serial link ``odom -> robot`` too)
-``/paths``      SceneUpdate: the true path and the odometry path, a piece at a time
+``/paths``      SceneUpdate: the true path and the odometry path, whole, every 20 s
+``/paths/recent`` SceneUpdate: their parts since, every 2 s
 ``/sonar``      LaserScan: the ring, from the robot frame
 ``/infrared``   LaserScan: the infrared sensors, from the robot frame
 ``/bumpers``    SceneUpdate: the bumpers on the body, red while pressed
@@ -56,6 +57,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from ..body import BODY_LENGTH, BODY_WIDTH, RING_RADIUS
 from ..commands import Outcome, Verdict
+from ..errors import CommandingSensorsError
 from ..robot import INFRARED_COUNT, BumperState, InfraredScan, Pose, RobotState, SonarScan
 from ..robot import sonar_angles as _sonar_angles
 from ..server import Decision, Notice
@@ -89,12 +91,29 @@ __all__ = [
 RECORD_PREFIX = "/trace/"
 """The JSON channels of the records themselves: ``/trace/<kind>``."""
 
-TOPICS = ("/world", "/tf", "/paths", "/sonar", "/infrared", "/bumpers", "/log", "/control")
+TOPICS = (
+    "/world",
+    "/tf",
+    "/paths",
+    "/paths/recent",
+    "/sonar",
+    "/infrared",
+    "/bumpers",
+    "/log",
+    "/control",
+)
 """The channels of Foxglove's views, beside the record channels."""
 
 PATH_PIECE = 2.0
-"""s of robot time in one piece of a path on ``/paths``: each piece is one new
-scene entity, so the file grows with the path, not with its square."""
+"""s of robot time between two messages of each path's recent part
+(``/paths/recent``), and of the world and the odometry's origin again."""
+PATH_WHOLE = 20.0
+"""s of robot time between two messages of each whole path (``/paths``); the
+recent part starts over from there.  A viewer that jumps in time shows the last
+message of each topic: the two together are the path up to then."""
+PATH_POINTS = 2000
+"""The most points a whole path is sent with: past it, every other one is left
+out, so that a message stays bounded however long the run."""
 
 CHUNK_SIZE = 256 * 1024
 """bytes (uncompressed) of an MCAP chunk: a run killed mid-way loses at most the
@@ -263,6 +282,7 @@ class FoxgloveChannels:
         self._world = fch.SceneUpdateChannel("/world", context=context)
         self._tf = fch.FrameTransformsChannel("/tf", context=context)
         self._paths = fch.SceneUpdateChannel("/paths", context=context)
+        self._recent = fch.SceneUpdateChannel("/paths/recent", context=context)
         self._sonar = fch.LaserScanChannel("/sonar", context=context)
         self._infrared = fch.LaserScanChannel("/infrared", context=context)
         self._bumpers = fch.SceneUpdateChannel("/bumpers", context=context)
@@ -285,9 +305,9 @@ class FoxgloveChannels:
         self._truth = True
         self._ids: dict[str, int] = {}
         self._priorities: dict[str, int] = {}
-        self._pieces: dict[str, list[tuple[float, float]]] = {"true": [], "odometry": []}
-        self._piece_started = 0.0
-        self._pieces_written = 0
+        self._true_path = _Path("true", "world", (0.1, 0.4, 0.9), self._identity)
+        self._odometry_path = _Path("odometry", "odom", (0.9, 0.5, 0.1), self._identity)
+        self._piece_started = self._whole_started = 0.0
         self._closed = False
         self._views: dict[str, Callable[[Any, float, int, fm.Timestamp], None]] = {
             "pose": self._on_pose_record,
@@ -335,9 +355,9 @@ class FoxgloveChannels:
             fm.FrameTransforms(transforms=[_transform(stamp, "world", truth, "robot")]),
             log_time=ns,
         )
-        self._pieces["true"].append((truth.x, truth.y))
+        self._true_path.add(truth)
         if time - self._piece_started >= PATH_PIECE:
-            self._flush_paths(time)
+            self._send_paths(time)
 
     def _on_state(self, record: RobotState, time: float, ns: int, stamp: fm.Timestamp) -> None:
         odometry = record.pose
@@ -345,9 +365,9 @@ class FoxgloveChannels:
         if not self._truth:
             transforms.append(_transform(stamp, "odom", odometry, "robot"))
         self._tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
-        self._pieces["odometry"].append((odometry.x, odometry.y))
+        self._odometry_path.add(odometry)
         if time - self._piece_started >= PATH_PIECE:
-            self._flush_paths(time)
+            self._send_paths(time)
 
     def _on_sonar(self, record: SonarScan, time: float, ns: int, stamp: fm.Timestamp) -> None:
         self._sonar.log(self._scan(stamp, record.ranges, self._geometry.sonar), log_time=ns)
@@ -363,15 +383,16 @@ class FoxgloveChannels:
             self._on_control(record, ns)
 
     def _on_end(self, record: TraceEnd, time: float, ns: int, stamp: fm.Timestamp) -> None:
-        self._flush_paths(time)
+        self._send_paths(time, whole=True)
 
     def close(self) -> None:
-        """End the last piece of each path, and close the channels."""
+        """Send the paths whole (unless the end record did), and close the channels."""
         if not self._closed:
             self._closed = True
             if self._header is not None and not self._header_written:
                 self._write_header(0.0)
-            self._flush_paths(self._piece_started)
+            if self._true_path.recent or self._odometry_path.recent:
+                self._send_paths(self._piece_started, whole=True)
             json_channels = [*self._records.values(), self._control]
             for channel in json_channels:
                 channel.close()
@@ -398,7 +419,7 @@ class FoxgloveChannels:
         """The header goes out with the first timed record, so a file's time range
         is the run's (a real-time run's clock does not start at 0)."""
         self._header_written = True
-        self._piece_started = time
+        self._piece_started = self._whole_started = time
         if self._header is None:
             raise ValueError("the header comes first")
         self._bases["header"].log(_record_json(self._header, "header"), _ns(time))
@@ -407,8 +428,8 @@ class FoxgloveChannels:
         self._republish(time)
 
     def _republish(self, time: float) -> None:
-        """The world and the odometry's origin, again: a live viewer that joins late,
-        or a file opened at any time, has them within a path piece."""
+        """The world and the odometry's origin, again: a live viewer that joins late
+        has them within :data:`PATH_PIECE`."""
         ns = _ns(time)
         stamp = _stamp(time)
         origin = _transform(stamp, "world", self._start, "odom")
@@ -416,36 +437,25 @@ class FoxgloveChannels:
         if self._world_message is not None:
             self._world.log(self._world_message, log_time=ns)
 
-    def _flush_paths(self, time: float) -> None:
-        pieces = [(name, points) for name, points in self._pieces.items() if len(points) > 1]
-        if pieces:
-            colours = {"true": (0.1, 0.4, 0.9), "odometry": (0.9, 0.5, 0.1)}
-            entities = [
-                fm.SceneEntity(
-                    timestamp=_stamp(time),
-                    frame_id="world" if name == "true" else "odom",
-                    id=f"{name}-path-{self._pieces_written}",
-                    lines=[
-                        fm.LinePrimitive(
-                            type=fm.LinePrimitiveLineType.LineStrip,
-                            pose=self._identity,
-                            thickness=0.03,
-                            points=[fm.Point3(x=x, y=y, z=0.01) for x, y in points],
-                            color=fm.Color(
-                                r=colours[name][0], g=colours[name][1], b=colours[name][2], a=1.0
-                            ),
-                        )
-                    ],
-                    metadata=[fm.KeyValuePair(key="path", value=name)],
-                )
-                for name, points in pieces
-            ]
-            self._paths.log(fm.SceneUpdate(entities=entities), log_time=_ns(time))
-            self._pieces_written += 1
-            self._republish(time)
-        for points in self._pieces.values():  # the next piece goes on from here
-            del points[:-1]
+    def _send_paths(self, time: float, whole: bool = False) -> None:
+        """Each path's recent part, or (every :data:`PATH_WHOLE`, and at the end)
+        each whole path, which the recent part then starts over from."""
+        stamp, ns = _stamp(time), _ns(time)
+        paths = [p for p in (self._true_path, self._odometry_path) if p.whole or p.recent]
+        if not paths:
+            return
+        if whole or time - self._whole_started >= PATH_WHOLE:
+            for path in paths:
+                path.consolidate()
+            self._paths.log(
+                fm.SceneUpdate(entities=[p.entity(stamp, whole=True) for p in paths]), log_time=ns
+            )
+            self._whole_started = time
+        self._recent.log(
+            fm.SceneUpdate(entities=[p.entity(stamp, whole=False) for p in paths]), log_time=ns
+        )
         self._piece_started = time
+        self._republish(time)
 
     def _scan(
         self, stamp: fm.Timestamp, ranges: Sequence[float], geometry: SensorGeometry
@@ -562,6 +572,48 @@ class FoxgloveChannels:
             event=notice.event,
         )
         self._control.base.log(change.model_dump_json().encode(), ns)
+
+
+class _Path:
+    """One path as the scene draws it, in two parts: ``whole`` (the points up to
+    the last :meth:`consolidate`, thinned to at most :data:`PATH_POINTS`) and
+    ``recent`` (the points since)."""
+
+    def __init__(
+        self, name: str, frame: str, colour: tuple[float, float, float], origin: fm.Pose
+    ) -> None:
+        self.name, self.frame, self.origin = name, frame, origin
+        self.colour = fm.Color(r=colour[0], g=colour[1], b=colour[2], a=1.0)
+        self.whole: list[fm.Point3] = []
+        self.recent: list[fm.Point3] = []
+
+    def add(self, pose: Pose) -> None:
+        self.recent.append(fm.Point3(x=pose.x, y=pose.y, z=0.01))
+
+    def consolidate(self) -> None:
+        self.whole += self.recent
+        self.recent = []
+        if len(self.whole) > PATH_POINTS:  # every other point, the last one kept
+            self.whole = self.whole[::-2][::-1]
+
+    def entity(self, stamp: fm.Timestamp, whole: bool) -> fm.SceneEntity:
+        """The whole part, or the recent part from the whole part's last point."""
+        points = self.whole if whole else self.whole[-1:] + self.recent
+        return fm.SceneEntity(
+            timestamp=stamp,
+            frame_id=self.frame,
+            id=f"{self.name}-path" if whole else f"{self.name}-path-recent",
+            lines=[
+                fm.LinePrimitive(
+                    type=fm.LinePrimitiveLineType.LineStrip,
+                    pose=self.origin,
+                    thickness=0.03,
+                    points=points,
+                    color=self.colour,
+                )
+            ],
+            metadata=[fm.KeyValuePair(key="path", value=self.name)],
+        )
 
 
 def _transform(stamp: fm.Timestamp, parent: str, pose: Pose, child: str) -> fm.FrameTransform:
@@ -684,7 +736,7 @@ def _messages(path: Path) -> Iterator[tuple[str, bytes]]:
                     yield topic, record.data
 
 
-class _Cut(Exception):
+class _Cut(CommandingSensorsError):
     """The file ends (or breaks) before its footer."""
 
 
