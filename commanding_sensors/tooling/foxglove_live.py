@@ -146,6 +146,7 @@ def layout() -> fl.Layout:
     seen: dict[str, fl.BaseRendererTopicSettings] = {
         "/world": scene,
         "/paths": scene,
+        "/paths/recent": scene,
         "/bumpers": scene,
         "/sonar": scans,
         "/infrared": infrared,
@@ -165,7 +166,7 @@ def layout() -> fl.Layout:
             follow_tf="robot",
             follow_mode="follow-pose",
             camera_state=around,
-            topics={t: v for t, v in seen.items() if t != "/paths"},
+            topics={t: v for t, v in seen.items() if not t.startswith("/paths")},
         ),
     )
     log = fl.LogPanel(
