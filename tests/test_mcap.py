@@ -494,3 +494,17 @@ def test_writing_many_traces_keeps_no_channel_alive(short_run: RunResult, tmp_pa
     for i in range(10):
         write_mcap_trace(tmp_path / f"{i}.mcap", trace.header, trace.records[:50], end=trace.end)
     assert channels() == before
+
+
+def test_a_file_that_is_not_mcap_loads_nothing_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for name, data in (("text.mcap", b"hello, not MCAP"), ("empty.mcap", b"")):
+        path = tmp_path / name
+        path.write_bytes(data)
+        with pytest.raises(McapTraceError, match="not an MCAP file") as caught:
+            read_mcap_trace(path)
+        assert caught.value.trace is None
+        assert cli(["replay", str(path)]) == 2
+        assert "not an MCAP file" in capsys.readouterr().err
+        assert path.read_bytes() == data  # not overwritten by anything

@@ -119,6 +119,9 @@ CHUNK_SIZE = 256 * 1024
 """bytes (uncompressed) of an MCAP chunk: a run killed mid-way loses at most the
 chunk it was filling (about a quarter of a minute of experiment 1's robot time)."""
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+"""The first bytes of every MCAP file (the MCAP specification's magic)."""
+
 _RECORD_MODELS: dict[str, type[BaseModel]] = {
     model.model_fields["kind"].default: model for model in typing.get_args(AnyRecord)
 }
@@ -720,6 +723,9 @@ def _messages(path: Path) -> Iterator[tuple[str, bytes]]:
     broken = (mcap.exceptions.McapError, struct.error, ValueError, EOFError, zstandard.ZstdError)
     topics: dict[int, str] = {}
     with path.open("rb") as stream:
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise _NotMcap("not an MCAP file (it does not start as one)")
+        stream.seek(0)
         records = mcap.stream_reader.StreamReader(stream, validate_crcs=True).records
         while True:
             try:
@@ -738,6 +744,10 @@ def _messages(path: Path) -> Iterator[tuple[str, bytes]]:
 
 class _Cut(CommandingSensorsError):
     """The file ends (or breaks) before its footer."""
+
+
+class _NotMcap(CommandingSensorsError):
+    """The file is not MCAP at all."""
 
 
 def read_mcap_trace(path: str | Path) -> Trace:
@@ -763,6 +773,8 @@ def read_mcap_trace(path: str | Path) -> Trace:
             topic, data = next(messages)
         except StopIteration:
             break
+        except _NotMcap as error:
+            raise McapTraceError(str(path), 0, str(error), None) from None
         except _Cut as cut:
             number = 0
             why = f"cut short after {len(records) + (header is not None)} records ({cut})"
