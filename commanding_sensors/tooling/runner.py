@@ -284,8 +284,11 @@ async def run(
                     await stack.enter_async_context(fox)
                     print(f"Foxglove live view: {fox.url}", file=sys.stderr)
                     truth = sim.telemetry.records if kind == "sim" else []
-                    sources: list[Source] = [(truth, _TRUTH), (tracing.readings, None)]
-                    sources.append((records, None))
+                    sources: list[Source] = [
+                        (truth, _TRUTH),
+                        (tracing.readings, None),
+                        (records, None),
+                    ]
                     fox_task = tasks.create_task(fox.follow(sources), name="foxglove-live")
                     stack.callback(fox_task.cancel)
             deadline = started + duration
