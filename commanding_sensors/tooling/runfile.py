@@ -401,4 +401,5 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m commanding_se
         quiet=args.quiet or spec.quiet,
         world=world,
         extra=extra,
+        live_port=args.live_port if args.live else None,
     )

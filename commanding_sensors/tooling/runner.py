@@ -11,6 +11,7 @@ needs); :func:`main` is the command line every ``examples.experimentN`` shares::
         [--model labmate | p3dx | FILE.toml] [--world FILE]
         [--client MODULE:CLASS[:PRIORITY] [KEY=VALUE ...]] ...
         [--plot PATH] [--trace PATH] [--out DIR] [--quiet] [--no-noise]
+        [--live [--live-port PORT]]
 
 Every option, and every output path, is checked before the run: a bad one is one
 line and exit status 2.  It prints the client roster, one line per verdict in the
@@ -64,14 +65,17 @@ from .trace import (
     TRACE_FORMATS,
     AnyRecord,
     ClientEntry,
+    RecordSink,
     Trace,
     TraceEnd,
     TraceError,
     TraceHeader,
     TraceWriter,
     TracingRobot,
+    foxglove_missing,
+    load_trace,
+    missing_extra,
     open_trace,
-    read_trace,
 )
 
 __all__ = [
@@ -344,8 +348,11 @@ class TraceStream:
 
     Each :meth:`tick` takes what the sources hold (so they stay small), holds back
     the last :data:`HOLDBACK` seconds (a source may still add records a little
-    older than the newest), and writes the rest in time order to ``writer`` and
-    flushes it.  ``kept`` is what the run's in-memory :class:`Trace` holds: every
+    older than the newest), and writes the rest in time order to ``writer`` (the
+    trace file) and to each of ``viewers`` (a live view: the stream is the one
+    consumer of the sources, so whoever else wants the records is fed from here)
+    and flushes them; :meth:`close` closes them all.  ``kept`` is what the run's
+    in-memory :class:`Trace` holds: every
     record when ``keep`` is ``None``; else the kinds in ``keep``, of the decisions
     the first :data:`DECISIONS_EACH` of each kind of contest (who won, with which
     command, against whom: enough to tell whether a client ever took over; the
@@ -377,6 +384,7 @@ class TraceStream:
         self.tallies = Tallies()
         self._contests: Counter[tuple[int | None, str, frozenset[int]]] = Counter()
         self.writer: TraceWriter | None = None
+        self.viewers: list[RecordSink] = []
         self.kept: list[AnyRecord] = []
         self._pending: list[tuple[float, int, AnyRecord]] = []
         self._count = itertools.count()  # ties in time keep their order
@@ -418,13 +426,26 @@ class TraceStream:
             return record.event not in FREQUENT_NOTICES
         return True
 
+    def close(self, end: TraceEnd | None) -> None:
+        """Close the trace file and the viewers, with ``end`` (``None``: the run
+        did not get that far); each is closed even if one fails."""
+        sinks = self._sinks()
+        self.writer, self.viewers = None, []
+        with contextlib.ExitStack() as closing:
+            for sink in sinks:
+                closing.callback(sink.close, end)
+
+    def _sinks(self) -> list[RecordSink]:
+        return [self.writer, *self.viewers] if self.writer is not None else list(self.viewers)
+
     def _release(self, until: float) -> None:
         self._take()
         pending = self._pending
+        sinks = self._sinks()
         while pending and pending[0][0] <= until:
             record = heapq.heappop(pending)[2]
-            if self.writer is not None:
-                self.writer.write(record)
+            for sink in sinks:
+                sink.write(record)
             self.tallies.add(record)
             if self.keep is None:
                 self.kept.append(record)
@@ -435,8 +456,8 @@ class TraceStream:
                     self.poses.extend(record.true_pose)
                 elif isinstance(record, RobotState):
                     self.poses.extend(record.pose)
-        if self.writer is not None:
-            self.writer.flush()
+        for sink in sinks:
+            sink.flush()
 
 
 TRUTH = frozenset({"pose", "collision", "placed"})
@@ -467,6 +488,7 @@ async def run(
     quiet: bool = True,
     progress: bool = False,
     live: bool = False,
+    foxglove_port: int | None = None,
     partial: list[RunResult] | None = None,
     world: World | str | Path | None = None,
     extra: Sequence[tuple[Reactor, int | None]] = (),
@@ -486,7 +508,9 @@ async def run(
     ``partial`` as a result whose trace ends with reason ``interrupted``, and the
     cancellation goes on.  ``model``: the robot's description (a shipped name or
     a TOML path), for the simulator and the clients alike (default: ``p3dx`` on a
-    Pioneer, else ``labmate``)."""
+    Pioneer, else ``labmate``).  ``foxglove_port`` serves the run live to Foxglove
+    (:mod:`.foxglove_live`, fed by the trace stream like the file; 0: any free
+    port); a port that cannot be served leaves the run going without it."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise RunError(f"seed: a whole number from 0, got {seed!r}")
     if duration is not None and not (math.isfinite(duration) and duration > 0):
@@ -554,8 +578,7 @@ async def run(
         if stream.writer is None and trace is not None:
             stream.writer = open_trace(trace, header())  # it ended before it began
             stream.drain()
-        if stream.writer is not None:
-            stream.writer.close(end)
+        stream.close(end)
         result = RunResult(
             experiment=experiment,
             seed=seed,
@@ -599,6 +622,16 @@ async def run(
             reactors.extend(reactor for reactor, _ in extra)
             if trace is not None:
                 stream.writer = open_trace(trace, header())
+            if foxglove_port is not None:
+                from .foxglove_live import FoxgloveLive, LiveViewError
+
+                try:
+                    fox = FoxgloveLive(header(), port=foxglove_port)
+                except LiveViewError as error:
+                    print(f"Foxglove live view off ({error})", file=sys.stderr)
+                else:
+                    stream.viewers.append(fox)
+                    print(f"Foxglove live view: {fox.url}", file=sys.stderr)
             view: LiveView | str | None = open_live_view(world, description) if live else None
             if isinstance(view, str):
                 print(f"live view off ({view}); the trace and figure go to files", file=sys.stderr)
@@ -635,10 +668,9 @@ async def run(
             partial.append(result)
         raise
     except BaseException:
-        if stream.writer is not None:  # what was collected, up to the error
-            with contextlib.suppress(Exception):
-                stream.drain()
-            stream.writer.close(TraceEnd(time=loop.time(), reason="error"))
+        with contextlib.suppress(Exception):  # what was collected, up to the error
+            stream.drain()
+        stream.close(TraceEnd(time=loop.time(), reason="error"))
         raise
     finally:
         if echo is not None:
@@ -812,10 +844,14 @@ def figure_path(plot: Path | str, name: str) -> Path:
 
 
 def trace_path_checked(path: Path) -> Path:
-    """``path`` as a trace: its suffix names a trace format (``.jsonl``)."""
+    """``path`` as a trace: its suffix names a trace format (``.jsonl``, ``.mcap``)
+    whose extra, if it needs one, is installed."""
     if path.suffix.lower() not in TRACE_FORMATS:
         known = ", ".join(sorted(TRACE_FORMATS))
         raise OutputError(f"trace {path}: a trace is written as {known}")
+    why = missing_extra(path)
+    if why is not None:
+        raise OutputError(f"trace {path}: {why}")
     return path
 
 
@@ -885,7 +921,9 @@ def add_run_options(parser: argparse.ArgumentParser, duration: float | None) -> 
         help="the robot: labmate (default; p3dx with --robot pioneer:...), p3dx or a TOML file",
     )
     parser.add_argument("--plot", type=Path, default=None, help="figure path (.png, .pdf, .svg)")
-    parser.add_argument("--trace", type=Path, default=None, help="trace path (.jsonl)")
+    parser.add_argument(
+        "--trace", type=Path, default=None, help="trace path (.jsonl; .mcap: MCAP, for Foxglove)"
+    )
     parser.add_argument(
         "--out",
         type=Path,
@@ -895,6 +933,28 @@ def add_run_options(parser: argparse.ArgumentParser, duration: float | None) -> 
     )
     parser.add_argument("--quiet", action="store_true", help="only the summary")
     parser.add_argument("--no-noise", action="store_true", help="turn sonar noise off")
+    parser.add_argument(
+        "--live",
+        action="store_true",
+        help="with --realtime: serve the run to Foxglove on ws://127.0.0.1:PORT",
+    )
+    parser.add_argument(
+        "--live-port",
+        type=port_number,
+        default=8765,
+        help="the --live port (default 8765; 0: any free one)",
+    )
+
+
+def port_number(text: str) -> int:
+    """An argparse type: a TCP port, 0 (any free one) to 65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"{value}: give a port from 0 to 65535")
+    return value
 
 
 def _parser(experiment: Experiment) -> argparse.ArgumentParser:
@@ -956,6 +1016,7 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
         world=world,
         extra=extra,
         model=model,
+        live_port=args.live_port if args.live else None,
     )
 
 
@@ -963,7 +1024,7 @@ def _whole(path: Path) -> Trace:
     """The trace written to ``path``, read back whole for the figure (a run that
     writes its trace keeps only what its judgement needs)."""
     try:
-        return read_trace(path)
+        return load_trace(path)
     except TraceError as error:
         if error.trace is None:
             raise
@@ -984,9 +1045,20 @@ def execute(
     world: World | None = None,
     extra: Sequence[tuple[Reactor, int | None]] = (),
     model: str | Path | None = None,
+    live_port: int | None = None,
 ) -> int:
     """Run, print the summary, write the figure; the exit status (0: success, 1:
-    not, 2: could not run, 130: interrupted).  The outputs were checked before."""
+    not, 2: could not run, 130: interrupted).  The outputs were checked before.
+    ``live_port``: serve the run to Foxglove there (``--live``), a real-time run
+    only (a serial robot's always is)."""
+    if live_port is not None:
+        if not realtime and robot == "sim":
+            print("--live: only for a run in real time (--realtime)", file=sys.stderr)
+            return 2
+        why = foxglove_missing()
+        if why is not None:
+            print(f"--live: the live Foxglove view {why}", file=sys.stderr)
+            return 2
     logging.basicConfig(level=logging.ERROR if quiet else logging.WARNING, format="%(message)s")
     if robot != "sim":
         seconds = duration or experiment.duration
@@ -1014,6 +1086,7 @@ def execute(
                 world=world,
                 extra=extra,
                 trace=trace_path,
+                foxglove_port=live_port,
             )
     except (RobotError, WorldError, TraceError, RunError, DescriptionError) as error:
         print(f"error: {error}", file=sys.stderr)
