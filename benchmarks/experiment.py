@@ -1,80 +1,75 @@
 """Experiment 1 of the paper in virtual time: wall-clock milliseconds per
 robot-second, the whole library included (server, sensing, clients, simulator),
-and what writing its trace adds, the same run with the trace off and on.
+and what writing its trace as the run goes adds: the same run with the trace off,
+then written as JSON lines, then as MCAP (the Foxglove SDK's writer).
 
 No figure.  Each run ends when the robot is through the hallway (or at the
-experiment's duration); then its trace is written as MCAP (the Foxglove SDK's
-writer) and as JSON lines, each timed alone and sized.  What writing adds is its
-share of the experiment's wall time with the trace off (``run_sync`` from call to
-return); ``wall_ms_per_robot_second`` is the run's own time, as before.  Each of
-three seeds runs five times; each time reported is, per seed, the best of the
-five (the machine's load only ever adds), summed over the seeds.  Single thread.
-Prints one JSON line.
+experiment's duration).  A run with its trace off keeps every record in memory; a
+run that writes its trace streams it to the file (``run(trace=PATH)``) and keeps
+only what its judgement needs, so what writing adds is the whole run's wall time
+(``run_sync`` from call to return, the file closed) against the run's with the
+trace off.  Each of three seeds runs five times each way, the ways interleaved;
+each time reported is, per seed, the best of the five (the machine's load only
+ever adds), summed over the seeds.  Single thread.  Prints one JSON line.
 
     python -m benchmarks.experiment
 """
 
 from __future__ import annotations
 
-import json
 import tempfile
 import time
 from pathlib import Path
 
-from commanding_sensors.tooling.mcap_trace import write_mcap_trace
+from benchmarks.common import emit
 from commanding_sensors.tooling.runner import run_sync
-from commanding_sensors.tooling.trace import write_trace
 from examples.experiment1 import EXPERIMENT
 
+WAYS = ("off", "jsonl", "mcap")
 
-def one_run(seed: int, folder: Path) -> dict[str, float]:
-    """The wall seconds of one run and of writing its trace both ways, its robot
-    seconds, the bytes written, and whether it failed."""
+
+def one_run(seed: int, way: str, folder: Path) -> dict[str, float]:
+    """The wall seconds of one whole run (its trace written ``way``), the run's
+    own wall and robot seconds, the bytes written, and whether it failed."""
+    trace = None if way == "off" else folder / f"run.{way}"
     started = time.perf_counter()
-    result = run_sync(EXPERIMENT, seed=seed)
-    measured = {
-        "experiment": time.perf_counter() - started,
+    result = run_sync(EXPERIMENT, seed=seed, trace=trace)
+    return {
+        "whole": time.perf_counter() - started,
         "wall": result.wall_seconds,
         "robot": result.sim_seconds,
         "failures": float(not result.success),
+        "bytes": float(trace.stat().st_size) if trace is not None else 0.0,
     }
-    trace = result.trace
-    for kind, write in (("mcap", write_mcap_trace), ("jsonl", write_trace)):
-        started = time.perf_counter()
-        path = write(folder / f"run.{kind}", trace.header, trace.records, end=trace.end)
-        measured[kind] = time.perf_counter() - started
-        measured[f"{kind}_bytes"] = path.stat().st_size
-    return measured
 
 
 def main(seeds: tuple[int, ...] = (1, 2, 3), repeats: int = 5) -> None:
+    runs: dict[tuple[int, str], list[dict[str, float]]] = {}
     with tempfile.TemporaryDirectory() as folder:
-        runs = {seed: [one_run(seed, Path(folder)) for _ in range(repeats)] for seed in seeds}
-    best = {
-        key: sum(min(run[key] for run in runs[seed]) for seed in seeds)
-        for key in runs[seeds[0]][0]
+        for _ in range(repeats):
+            for seed in seeds:
+                for way in WAYS:
+                    runs.setdefault((seed, way), []).append(one_run(seed, way, Path(folder)))
+
+    def best(way: str, key: str) -> float:
+        return sum(min(run[key] for run in runs[seed, way]) for seed in seeds)
+
+    off = best("off", "whole")
+    report: dict[str, object] = {
+        "benchmark": "experiment 1 in virtual time, no figure; trace off, JSON lines, MCAP",
+        "seeds": len(seeds),
+        "robot_seconds": best("off", "robot"),
+        "wall_seconds": best("off", "wall"),
+        "wall_ms_per_robot_second": 1000 * best("off", "wall") / best("off", "robot"),
+        "failed_runs": int(best("off", "failures")),
+        "trace_off_seconds": off,
     }
-    wall, robot_seconds, experiment = best["wall"], best["robot"], best["experiment"]
-    print(
-        json.dumps(
-            {
-                "benchmark": "experiment 1 in virtual time, no figure; trace off, then on",
-                "seeds": len(seeds),
-                "robot_seconds": round(robot_seconds, 1),
-                "wall_seconds": round(wall, 2),
-                "wall_ms_per_robot_second": round(1000 * wall / robot_seconds, 2),
-                "failed_runs": int(best["failures"]),
-                "experiment_seconds": round(experiment, 2),
-                "mcap_write_seconds": round(best["mcap"], 3),
-                "mcap_adds_percent": round(100 * best["mcap"] / experiment, 1),
-                "mcap_bytes": int(best["mcap_bytes"]),
-                "jsonl_write_seconds": round(best["jsonl"], 3),
-                "jsonl_adds_percent": round(100 * best["jsonl"] / experiment, 1),
-                "jsonl_bytes": int(best["jsonl_bytes"]),
-                "mcap_size_of_jsonl": round(best["mcap_bytes"] / best["jsonl_bytes"], 2),
-            }
-        )
-    )
+    for way in ("jsonl", "mcap"):
+        report[f"{way}_seconds"] = best(way, "whole")
+        report[f"{way}_adds_percent"] = 100 * (best(way, "whole") - off) / off
+        report[f"{way}_bytes"] = int(best(way, "bytes"))
+    report["mcap_size_of_jsonl"] = best("mcap", "bytes") / best("jsonl", "bytes")
+    emit(report)
 
 
 if __name__ == "__main__":
