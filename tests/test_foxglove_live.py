@@ -181,3 +181,38 @@ def test_a_taken_port_leaves_the_run_going_without_the_live_view() -> None:
     assert f"Foxglove live view off (cannot serve on 127.0.0.1:{port}" in printed
     assert result.trace.complete and result.trace.of_kind("sonar")
 
+
+def test_serve_live_is_fed_by_the_trace_stream_as_a_run_is() -> None:
+    """``serve --live``: the served run's sonar and verdicts reach a WebSocket
+    client while it runs (a real Zenoh session for the bridge, on loopback)."""
+    pytest.importorskip("zenoh")
+    from commanding_sensors.remote import ZenohSettings
+    from commanding_sensors.tooling.serve import serve_experiment
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+    enough = {f"{RECORD_PREFIX}sonar": 3, f"{RECORD_PREFIX}verdict": 3, "/sonar": 3}
+
+    async def main() -> dict[str, list[Any]]:
+        stderr = Printed()
+        with contextlib.redirect_stderr(stderr):
+            async with asyncio.timeout(WAIT), asyncio.TaskGroup() as tasks:
+                serving = tasks.create_task(
+                    serve_experiment(
+                        EXPERIMENT,
+                        ZenohSettings(listen=(endpoint,)),
+                        duration=20.0,
+                        trace=False,
+                        live_port=0,
+                    )
+                )
+                got = await _watch(stderr, enough)
+                serving.cancel()
+        return got
+
+    got = asyncio.run(main())
+    verdicts = [Verdict.model_validate_json(data) for _, _, data in got[f"{RECORD_PREFIX}verdict"]]
+    assert verdicts and all(v.client for v in verdicts)
+    assert all(len(SonarScan.model_validate_json(d.replace(b"null", b"Infinity")).ranges)
+               == SONAR_COUNT for _, _, d in got[f"{RECORD_PREFIX}sonar"])  # fmt: skip

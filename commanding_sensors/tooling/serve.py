@@ -6,7 +6,7 @@ Zenoh, and a live view of one.
     python -m commanding_sensors serve --experiment experiment1 [--remote-only]
         [--wait-for N] [--fast] [--listen tcp/127.0.0.1:7447] [--any-interface]
         [--prefix P] [--lease S] [--zenoh-config FILE] [--robot sim|serial:PORT]
-        [--default-hold S]
+        [--default-hold S] [--trace PATH] [--live [--live-port PORT]]
     python -m commanding_sensors serve --world FILE     # a world, no clients of its own
     python -m commanding_sensors watch [PREFIX] [--connect ENDPOINT]
 
@@ -14,8 +14,10 @@ Zenoh, and a live view of one.
 :mod:`commanding_sensors.tooling.runner`'s helpers), with a
 :class:`~commanding_sensors.remote.ServeBridge` beside it, and prints where it
 listens and the summary at the end.  ``--fast`` runs it on virtual time in
-lockstep with its remote reactors.  Zenoh (the ``remote`` extra) is imported only
-when one of these commands runs.
+lockstep with its remote reactors.  ``--live`` serves the run to Foxglove as it
+happens (not with ``--fast``), fed by the runner's
+:class:`~commanding_sensors.tooling.runner.TraceStream` as a run's is.  Zenoh (the
+``remote`` extra) is imported only when one of these commands runs.
 """
 
 from __future__ import annotations
@@ -39,7 +41,15 @@ from ..sensing import SensorHub
 from ..server import Server, ServerRecord
 from ..sim import SimulatedRobot, World, WorldError
 from . import runner
-from .trace import ClientEntry, Trace, TraceEnd, TraceHeader, TracingRobot, write_trace
+from .trace import (
+    ClientEntry,
+    Trace,
+    TraceEnd,
+    TraceHeader,
+    TracingRobot,
+    foxglove_missing,
+    write_trace,
+)
 
 if TYPE_CHECKING:
     from ..remote import ServeBridge, ZenohSettings
@@ -84,6 +94,7 @@ async def serve_experiment(
     react_timeout: float = 0.05,
     default_hold: float = 0.0,
     model: str | Path | None = None,
+    live_port: int | None = None,
 ) -> runner.RunResult | None:
     """Run ``experiment`` with its server on Zenoh; its result (``None`` if not
     ``trace``: a long serve keeps no records).  ``on_ready(bridge)`` is awaited
@@ -91,7 +102,10 @@ async def serve_experiment(
     clients).  On a virtual-time loop the run is in lockstep with its remote
     reactors (see :mod:`commanding_sensors.remote.bridge`).  ``default_hold``: the
     server's control hold (s) for every client, local or remote, connected without
-    one (0: the paper's rule).  ``robot`` and ``model`` as the runner takes them."""
+    one (0: the paper's rule).  ``robot`` and ``model`` as the runner takes them.
+    ``live_port``: serve the run to Foxglove there as it goes (0: any free port;
+    its records then pass through a :class:`~.runner.TraceStream` as the run goes,
+    which keeps nothing unless ``trace``)."""
     from ..remote import ServeBridge
 
     world = World.from_toml(experiment.world)
@@ -106,74 +120,116 @@ async def serve_experiment(
         start = runner.jittered(world.start, seed, experiment.start_jitter)
         sim.place(*start)
     low_level = runner.open_robot(robot, sim, description)
-    tracing = TracingRobot(low_level) if trace else None
+    tracing = TracingRobot(low_level) if trace or live_port is not None else None
     records: list[ServerRecord] = []
     loop = asyncio.get_running_loop()
     roster: list[ClientEntry] = []
     reason = "duration"
-    async with contextlib.AsyncExitStack() as stack:
-        await stack.enter_async_context(low_level)
-        tasks = await stack.enter_async_context(asyncio.TaskGroup())
-        server = await stack.enter_async_context(
-            Server(tracing or low_level, seed=seed, default_hold=default_hold)
+    stream = None
+    if tracing is not None:  # keep=None: every record; else nothing (a live view alone)
+        stream = runner.TraceStream(
+            sim.telemetry if kind == "sim" else None,
+            tracing,
+            records,
+            keep=None if trace else frozenset(),
+            path="pose" if trace else "",
         )
-        if trace:
-            tasks.create_task(runner._collect(server.subscribe(), records), name="trace-collector")
-        bridge = await stack.enter_async_context(
-            ServeBridge(
-                server,
-                prefix=prefix,
-                settings=settings,
-                robot_name="sim" if kind == "sim" else kind,
-                react_timeout=react_timeout,
+
+    def header() -> TraceHeader:
+        return TraceHeader(
+            experiment=experiment.name,
+            seed=seed,
+            robot=robot,
+            world=world.spec,
+            clients=tuple(roster),
+            config={"duration": duration, "realtime": realtime, "sonar_noise": True,
+                    "start": list(start), "model": str(model)},
+        )  # fmt: skip
+
+    try:
+        async with contextlib.AsyncExitStack() as stack:
+            await stack.enter_async_context(low_level)
+            tasks = await stack.enter_async_context(asyncio.TaskGroup())
+            server = await stack.enter_async_context(
+                Server(tracing or low_level, seed=seed, default_hold=default_hold)
             )
-        )
-        if on_ready is not None:
-            await on_ready(bridge)
-        started_wall, started = time.perf_counter(), loop.time()
-        hub = await stack.enter_async_context(SensorHub(server))
-        bridge.serve_frames(hub)
-        reactors = list(runner._clients(experiment, world, description)) if local_clients else []
-        for reactor in reactors:
-            hub.attach(reactor)
-        roster = [
-            ClientEntry(name=c.name, id=c.id, priority=c.priority)
-            for c in sorted(server.clients, key=lambda c: c.id)
-        ]
-        deadline = started + duration
-        while loop.time() < deadline:
-            await asyncio.sleep(min(0.25, deadline - loop.time()))
-            if bridge.lost:
-                reason = "the server lost its Zenoh session"
-                break
-            if experiment.finished is not None:
-                pose = sim.true_pose if kind == "sim" else runner._odometry(server)
-                if experiment.finished(pose, reactors):
-                    reason = "finished"
+            if tracing is not None:
+                tasks.create_task(
+                    runner._collect(server.subscribe(), records), name="trace-collector"
+                )
+            bridge = await stack.enter_async_context(
+                ServeBridge(
+                    server,
+                    prefix=prefix,
+                    settings=settings,
+                    robot_name="sim" if kind == "sim" else kind,
+                    react_timeout=react_timeout,
+                )
+            )
+            if on_ready is not None:
+                await on_ready(bridge)
+            started_wall, started = time.perf_counter(), loop.time()
+            hub = await stack.enter_async_context(SensorHub(server))
+            bridge.serve_frames(hub)
+            reactors = (
+                list(runner._clients(experiment, world, description)) if local_clients else []
+            )
+            for reactor in reactors:
+                hub.attach(reactor)
+            roster = [
+                ClientEntry(name=c.name, id=c.id, priority=c.priority)
+                for c in sorted(server.clients, key=lambda c: c.id)
+            ]
+            if stream is not None and live_port is not None:
+                _open_live(stream, header(), live_port)
+            deadline = started + duration
+            while loop.time() < deadline:
+                await asyncio.sleep(min(0.25, deadline - loop.time()))
+                if stream is not None:
+                    stream.tick(loop.time())
+                if bridge.lost:
+                    reason = "the server lost its Zenoh session"
                     break
-    if tracing is None:
+                if experiment.finished is not None:
+                    pose = sim.true_pose if kind == "sim" else runner._odometry(server)
+                    if experiment.finished(pose, reactors):
+                        reason = "finished"
+                        break
+    except BaseException:
+        if stream is not None:
+            stream.close(TraceEnd(time=loop.time(), reason="error"))
+        raise
+    if stream is None:
         return None
-    stream = runner.TraceStream(sim.telemetry if kind == "sim" else None, tracing, records)
     stream.drain()  # every record, in time order
-    header = TraceHeader(
-        experiment=experiment.name,
-        seed=seed,
-        robot=robot,
-        world=world.spec,
-        clients=tuple(roster),
-        config={"duration": duration, "realtime": realtime, "sonar_noise": True,
-                "start": list(start), "model": str(model)},
-    )  # fmt: skip
+    end = TraceEnd(time=loop.time(), reason=reason)
+    stream.close(end)
+    if not trace:
+        return None
     result = runner.RunResult(
         experiment=experiment,
         seed=seed,
         world=world,
-        trace=Trace(header, stream.kept, end=TraceEnd(time=loop.time(), reason=reason)),
+        trace=Trace(header(), stream.kept, end=end),
         sim_seconds=loop.time() - started,
         wall_seconds=time.perf_counter() - started_wall,
     )
     result.failures = experiment.check(result)
     return result
+
+
+def _open_live(stream: runner.TraceStream, header: TraceHeader, port: int) -> None:
+    """Serve the run to Foxglove: one more viewer the stream feeds (a port that
+    cannot be served leaves the run going without it, said on standard error)."""
+    from .foxglove_live import FoxgloveLive, LiveViewError
+
+    try:
+        live = FoxgloveLive(header, port=port)
+    except LiveViewError as error:
+        print(f"Foxglove live view off ({error})", file=sys.stderr)
+        return
+    stream.viewers.append(live)
+    print(f"Foxglove live view: {live.url}", file=sys.stderr, flush=True)
 
 
 # ---------------------------------------------------------------------- command line
@@ -240,7 +296,21 @@ def add_commands(commands: argparse._SubParsersAction[runner.Parser]) -> None:
     sv.add_argument(
         "--fast", action="store_true", help="virtual time, in lockstep with remote reactors"
     )
-    sv.add_argument("--trace", type=Path, default=None, help="write the run's trace here")
+    sv.add_argument(
+        "--trace",
+        type=Path,
+        default=None,
+        help="write the run's trace here (.jsonl; .mcap: MCAP, for Foxglove)",
+    )
+    sv.add_argument(
+        "--live", action="store_true", help="serve the run to Foxglove (not with --fast)"
+    )
+    sv.add_argument(
+        "--live-port",
+        type=runner.port_number,
+        default=8765,
+        help="the --live port (default 8765; 0: any free one)",
+    )
     sv.add_argument(
         "--default-hold",
         type=runner.positive_seconds,
@@ -282,6 +352,14 @@ def serve_main(args: argparse.Namespace) -> int:
             load_experiment(args.experiment) if args.experiment else world_experiment(args.world)
         )
         runner.parse_robot(args.robot)
+        if args.trace is not None:
+            runner.trace_path_checked(args.trace)
+        if args.live:
+            if args.fast and args.robot == "sim":
+                raise ValueError("--live: only for a run in real time (not with --fast)")
+            why = foxglove_missing()
+            if why is not None:
+                raise ValueError(f"--live: the live Foxglove view {why}")
     except ImportError as error:
         print(f"error: {error} (install the remote extra: pip install "
               "'commanding-sensors[remote]')", file=sys.stderr)  # fmt: skip
@@ -318,6 +396,7 @@ def serve_main(args: argparse.Namespace) -> int:
                 on_ready=ready,
                 default_hold=args.default_hold,
                 model=args.model,
+                live_port=args.live_port if args.live else None,
             ),
             realtime=realtime,
         )
