@@ -20,9 +20,11 @@ import sys
 from collections.abc import Sequence
 
 from commanding_sensors.clients import Navigator
+from commanding_sensors.description import load_description
 from commanding_sensors.frames import Reactor
 from commanding_sensors.remote import RemoteHub, RemoteServer, ZenohSettings
 from commanding_sensors.sim import World
+from commanding_sensors.tooling.runner import _clients
 from commanding_sensors.tooling.serve import load_experiment
 
 
@@ -32,7 +34,8 @@ def reactors(
     chosen: list[Reactor] = []
     if experiment is not None:
         spec = load_experiment(experiment)
-        clients = list(spec.clients(World.from_toml(spec.world)))
+        # the LABMATE's clients (the shipped description the server defaults to)
+        clients = list(_clients(spec, World.from_toml(spec.world), load_description("labmate")))
         chosen += [clients[i] for i in indices]
     chosen += [Navigator(name=name, priority=10, reset_first=False) for name in navigators]
     return chosen

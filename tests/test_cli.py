@@ -58,7 +58,7 @@ def _refused(
         (["--duration", "nan"], "--duration: 'nan'"),
         (["--duration", "0"], "--duration: '0'"),
         (["--robot", "serial:/nonexistent"], "the port /nonexistent does not exist"),
-        (["--robot", "usb"], "neither 'sim' nor"),
+        (["--robot", "usb"], "is neither 'sim', "),
         (["--plot", "x.xyz"], ".xyz is not a figure format"),
         (["--trace", "x.png"], "a trace is written as .jsonl"),
         (["--plot", "/nonexistent/dir/x.png"], "the folder /nonexistent does not exist"),

@@ -54,6 +54,9 @@ CHECKED_BY_PARSING = {
     "commanding_sensors.emulator": "serves a port until stopped: run below, with the next",
     "--robot serial:": "needs the emulator's port: run below, shortened to 3 s",
     "--live": "a real-time run served to Foxglove, a minute and more: test_foxglove_live runs one",
+    "examples.remote_client": "needs a server on Zenoh: test_remote_processes runs both",
+    "commanding_sensors watch": "needs a server on Zenoh: test_remote_processes runs both",
+    "--robot pioneer:": "needs a Pioneer or its emulator: test_pioneer_runner runs one",
 }
 """Commands checked by parsing only (their module exists and takes ``--help``, or
 their options parse), and why; every other command is run as written."""
@@ -115,7 +118,8 @@ def test_a_readme_command_works(command: str, workdir: Path) -> None:
         argv = [argv[0], "-m", module, "--help"]  # the module exists and parses
     done = subprocess.run(argv, cwd=workdir, capture_output=True, text=True, timeout=600)
     assert done.returncode in (0, 1), f"{command}: {done.stderr}"  # 1: a run that failed
-    if reason is None and ("examples." in command or " run " in command):
+    runs = "examples." in command and "examples.streams" not in command  # a demo, no verdict
+    if reason is None and (runs or " run " in command):
         assert "result: success" in done.stdout, done.stdout
 
 

@@ -70,7 +70,7 @@ def test_a_client_beside_its_run_file(tmp_path: Path, capsys: pytest.CaptureFixt
     [
         ("seed = -1\n", "field seed"),
         ("duration = nan\n", "field duration"),
-        ('robot = "usb"\n', "neither 'sim' nor"),
+        ('robot = "usb"\n', "is neither 'sim', "),
         ("colour = 1\n", "field colour"),
         ("", "field clients: none"),
         ('[[clients]]\nclient = "Navigator"\n', "entry clients[0], field clients[0].client"),
