@@ -56,6 +56,7 @@ CHECKED_BY_PARSING = {
     "--live": "a real-time run served to Foxglove, a minute and more: test_foxglove_live runs one",
     "examples.remote_client": "needs a server on Zenoh: test_remote_processes runs both",
     "commanding_sensors watch": "needs a server on Zenoh: test_remote_processes runs both",
+    "commanding_sensors serve": "waits for remote clients: test_remote_processes runs both",
     "--robot pioneer:": "needs a Pioneer or its emulator: test_pioneer_runner runs one",
 }
 """Commands checked by parsing only (their module exists and takes ``--help``, or

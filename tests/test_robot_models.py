@@ -257,7 +257,9 @@ def test_a_run_with_the_p3dx_records_its_model_and_draws_its_echoes() -> None:
 
 
 def test_an_unknown_model_is_refused_by_the_runner(capsys: pytest.CaptureFixture[str]) -> None:
-    assert experiment1.main(experiment1.EXPERIMENT, ["--model", "pr2", "--quiet"]) == 2
+    with pytest.raises(SystemExit) as refused:  # refused by the parser, at the door
+        experiment1.main(experiment1.EXPERIMENT, ["--model", "pr2", "--quiet"])
+    assert refused.value.code == 2
     assert "'pr2': not a shipped one" in capsys.readouterr().err
 
 
