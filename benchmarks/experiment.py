@@ -1,48 +1,75 @@
 """Experiment 1 of the paper in virtual time: wall-clock milliseconds per
-robot-second, the whole library included (server, sensing, clients, simulator).
+robot-second, the whole library included (server, sensing, clients, simulator),
+and what writing its trace as the run goes adds: the same run with the trace off,
+then written as JSON lines, then as MCAP (the Foxglove SDK's writer).
 
-No figure and no trace file.  Each run ends when the robot is through the hallway
-(or at the experiment's duration).  Three seeds make a pass; the best of three
-passes is reported (the machine's load only ever adds).  Single thread.  Prints
-one JSON line.
+No figure.  Each run ends when the robot is through the hallway (or at the
+experiment's duration).  A run with its trace off keeps every record in memory; a
+run that writes its trace streams it to the file (``run(trace=PATH)``) and keeps
+only what its judgement needs, so what writing adds is the whole run's wall time
+(``run_sync`` from call to return, the file closed) against the run's with the
+trace off.  Each of three seeds runs five times each way, the ways interleaved;
+each time reported is, per seed, the best of the five (the machine's load only
+ever adds), summed over the seeds.  Single thread.  Prints one JSON line.
 
     python -m benchmarks.experiment
 """
 
 from __future__ import annotations
 
-import json
+import tempfile
+import time
+from pathlib import Path
 
+from benchmarks.common import emit
 from commanding_sensors.tooling.runner import run_sync
 from examples.experiment1 import EXPERIMENT
 
-
-def one_pass(seeds: tuple[int, ...]) -> tuple[float, float, int]:
-    """Wall seconds, robot seconds and failed runs of one run per seed."""
-    wall = robot_seconds = 0.0
-    failures = 0
-    for seed in seeds:
-        result = run_sync(EXPERIMENT, seed=seed)
-        wall += result.wall_seconds
-        robot_seconds += result.sim_seconds
-        failures += not result.success
-    return wall, robot_seconds, failures
+WAYS = ("off", "jsonl", "mcap")
 
 
-def main(seeds: tuple[int, ...] = (1, 2, 3), passes: int = 3) -> None:
-    wall, robot_seconds, failures = min(one_pass(seeds) for _ in range(passes))
-    print(
-        json.dumps(
-            {
-                "benchmark": "experiment 1 in virtual time, no figure, no trace file",
-                "seeds": len(seeds),
-                "robot_seconds": round(robot_seconds, 1),
-                "wall_seconds": round(wall, 2),
-                "wall_ms_per_robot_second": round(1000 * wall / robot_seconds, 2),
-                "failed_runs": failures,
-            }
-        )
-    )
+def one_run(seed: int, way: str, folder: Path) -> dict[str, float]:
+    """The wall seconds of one whole run (its trace written ``way``), the run's
+    own wall and robot seconds, the bytes written, and whether it failed."""
+    trace = None if way == "off" else folder / f"run.{way}"
+    started = time.perf_counter()
+    result = run_sync(EXPERIMENT, seed=seed, trace=trace)
+    return {
+        "whole": time.perf_counter() - started,
+        "wall": result.wall_seconds,
+        "robot": result.sim_seconds,
+        "failures": float(not result.success),
+        "bytes": float(trace.stat().st_size) if trace is not None else 0.0,
+    }
+
+
+def main(seeds: tuple[int, ...] = (1, 2, 3), repeats: int = 5) -> None:
+    runs: dict[tuple[int, str], list[dict[str, float]]] = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for _ in range(repeats):
+            for seed in seeds:
+                for way in WAYS:
+                    runs.setdefault((seed, way), []).append(one_run(seed, way, Path(folder)))
+
+    def best(way: str, key: str) -> float:
+        return sum(min(run[key] for run in runs[seed, way]) for seed in seeds)
+
+    off = best("off", "whole")
+    report: dict[str, object] = {
+        "benchmark": "experiment 1 in virtual time, no figure; trace off, JSON lines, MCAP",
+        "seeds": len(seeds),
+        "robot_seconds": best("off", "robot"),
+        "wall_seconds": best("off", "wall"),
+        "wall_ms_per_robot_second": 1000 * best("off", "wall") / best("off", "robot"),
+        "failed_runs": int(best("off", "failures")),
+        "trace_off_seconds": off,
+    }
+    for way in ("jsonl", "mcap"):
+        report[f"{way}_seconds"] = best(way, "whole")
+        report[f"{way}_adds_percent"] = 100 * (best(way, "whole") - off) / off
+        report[f"{way}_bytes"] = int(best(way, "bytes"))
+    report["mcap_size_of_jsonl"] = best("mcap", "bytes") / best("jsonl", "bytes")
+    emit(report)
 
 
 if __name__ == "__main__":

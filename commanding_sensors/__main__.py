@@ -1,5 +1,6 @@
 """``python -m commanding_sensors replay TRACE [TRACE ...] [--plot PATH]``: redraw a
-run's figure from its trace alone, and print what the trace holds; without
+run's figure from its trace alone (JSON lines, or MCAP for a ``.mcap`` path), and
+print what the trace holds; without
 ``--plot`` the figure goes beside the trace as ``STEM.replay.png`` (the run's own
 figure is left alone).  Several traces: one figure overlaying their paths over the
 first one's world (``STEM.overlay.png``), e.g. a simulated run against a serial one.
@@ -8,7 +9,8 @@ declares (:mod:`commanding_sensors.tooling.runfile`).  ``serve`` and ``watch``:
 the server on Zenoh and its live view (:mod:`commanding_sensors.tooling.serve`).
 
 Exit status: 0, the whole trace was drawn; 1, a partial trace was drawn (a bad line,
-whose error is printed as a warning, and the records before it; or no end record:
+whose error is printed as a warning, and the records before it; an MCAP file cut
+short, and the records of its complete chunks; or no end record:
 the run or the file was cut short) or no figure could be drawn; 2, nothing could be
 loaded (no file, no header)."""
 
@@ -23,14 +25,14 @@ from pathlib import Path
 from .tooling.figures import FiguresUnavailable, plot_overlay, plot_trace
 from .tooling.runner import OutputError, Parser, figure_path, prepare_output
 from .tooling.serve import add_commands as add_remote_commands
-from .tooling.trace import Trace, TraceError, read_trace
+from .tooling.trace import Trace, TraceError, load_trace
 
 
 def _load(trace_path: Path) -> tuple[Trace | None, int]:
     """A trace and its status (0 whole, 1 partial, 2 nothing), what it holds printed."""
     status = 0
     try:
-        trace = read_trace(trace_path)
+        trace = load_trace(trace_path)
     except TraceError as error:
         if error.trace is None:
             print(f"error: {error}", file=sys.stderr)
@@ -102,7 +104,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     commands = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     rp = commands.add_parser("replay", help="redraw the figure of a trace (or overlay several)")
     rp.add_argument(
-        "trace", type=Path, nargs="+", help="a trace written with --trace; several: overlaid"
+        "trace",
+        type=Path,
+        nargs="+",
+        help="a trace written with --trace (JSON lines or .mcap); several: overlaid",
     )
     rp.add_argument(
         "--plot",

@@ -34,11 +34,18 @@ def test_a_readme_example_runs(block: str) -> None:
 # -- every command the README shows (issue 14) -------------------------------------
 
 TEXT = (ROOT / "README.md").read_text()
-COMMANDS = sorted(
-    {c.strip() for c in re.findall(r"(?:\.venv/bin/)?python -m [^`\n#]+", TEXT)}
-    - {c for c in re.findall(r"python -m [^`\n#]+", TEXT) if re.search(r"\b[A-Z]{2,}\b", c)}
+_PLACEHOLDERS = {
+    c for c in re.findall(r"python -m [^`\n#]+", TEXT) if re.search(r"\b[A-Z]{2,}\b", c)
+}
+COMMANDS = list(
+    dict.fromkeys(
+        c.strip()
+        for c in re.findall(r"(?:\.venv/bin/)?python -m [^`\n#]+", TEXT)
+        if c not in _PLACEHOLDERS
+    )
 )
-"""``python -m ...`` in code blocks and inline code; those with a placeholder
+"""``python -m ...`` in code blocks and inline code, in the README's order (a
+reader's: a trace is written before it is replayed); those with a placeholder
 (``NAME``) are not commands one can run as written."""
 
 CHECKED_BY_PARSING = {
@@ -46,6 +53,7 @@ CHECKED_BY_PARSING = {
     "benchmarks.": "minutes each on an idle machine; CI runs them",
     "commanding_sensors.emulator": "serves a port until stopped: run below, with the next",
     "--robot serial:": "needs the emulator's port: run below, shortened to 3 s",
+    "--live": "a real-time run served to Foxglove, a minute and more: test_foxglove_live runs one",
     "--robot pioneer:": "needs a Pioneer (or its emulator: tests/test_pioneer_experiments.py)",
     "commanding_sensors serve": "serves until its remote clients come: tests/test_remote*.py",
     "commanding_sensors watch": "a live view until Ctrl-C: tests/test_remote.py draws it",

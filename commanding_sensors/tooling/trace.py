@@ -14,12 +14,14 @@ loads without an error but has no end record: :attr:`Trace.complete` says so.
 
 A run writes its trace as it goes, through a :class:`TraceWriter` (open with a
 header, ``write(record)``, ``flush()``, ``close(end)``) that :func:`open_trace`
-picks by the file's suffix from :data:`TRACE_FORMATS` (``.jsonl``: JSON lines;
-another format registers its writer there).
+picks by the file's suffix from :data:`TRACE_FORMATS` (``.jsonl``: JSON lines, the
+canonical format; ``.mcap``: MCAP, :mod:`.mcap_trace`, with the ``foxglove`` extra);
+:func:`load_trace` reads either by its suffix.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import re
@@ -42,6 +44,7 @@ __all__ = [
     "TRACE_VERSION",
     "ClientEntry",
     "JsonLinesWriter",
+    "RecordSink",
     "Trace",
     "TraceEnd",
     "TraceError",
@@ -49,6 +52,9 @@ __all__ = [
     "TraceRecord",
     "TraceWriter",
     "TracingRobot",
+    "foxglove_missing",
+    "load_trace",
+    "missing_extra",
     "open_trace",
     "parse_jsonl",
     "parse_record",
@@ -181,7 +187,20 @@ def parse_jsonl(lines: str | Iterable[str]) -> list[TraceRecord]:
     return [parse_record(line) for line in lines if line.strip()]
 
 
-class TraceWriter(Protocol):
+class RecordSink(Protocol):
+    """Anything a run's records stream into as it runs (a trace file, a live
+    view): made with the header, which it takes first; then ``write`` each record
+    (in time order), ``flush`` at least once a second of robot time, and ``close``
+    once, with the end record if the run got that far."""
+
+    def write(self, record: BaseModel) -> None: ...
+
+    def flush(self) -> None: ...
+
+    def close(self, end: TraceEnd | None = None) -> None: ...
+
+
+class TraceWriter(RecordSink, Protocol):
     """Where a run's records go while it runs.  Made by a format's opener (see
     :data:`TRACE_FORMATS`) with the path and the header, which it writes first;
     then ``write`` each record (in time order), ``flush`` to hand what was written
@@ -190,12 +209,6 @@ class TraceWriter(Protocol):
     end record if the run got that far."""
 
     path: Path
-
-    def write(self, record: BaseModel) -> None: ...
-
-    def flush(self) -> None: ...
-
-    def close(self, end: TraceEnd | None = None) -> None: ...
 
 
 SYNC_EVERY = 1.0
@@ -239,10 +252,46 @@ class JsonLinesWriter:
             self._file = None
 
 
+FOXGLOVE_EXTRA = 'pip install -e ".[foxglove]"'
+"""How to install what MCAP traces and the live Foxglove view need."""
+
+
+def foxglove_missing() -> str | None:
+    """What MCAP traces and the live Foxglove view lack here, or ``None``: "needs
+    the foxglove extra (... missing): pip install ..." to follow what needs it."""
+    absent = [m for m in ("foxglove", "mcap") if importlib.util.find_spec(m) is None]
+    if not absent:
+        return None
+    return f"needs the foxglove extra ({', '.join(absent)} missing): {FOXGLOVE_EXTRA}"
+
+
+def missing_extra(path: str | Path) -> str | None:
+    """Why a trace at ``path`` cannot be written or read here (its format's extra
+    is not installed), or ``None``: checked before a run, so it fails at the door."""
+    if Path(path).suffix.lower() != ".mcap":
+        return None
+    why = foxglove_missing()
+    return None if why is None else f"an MCAP trace {why}"
+
+
+def _open_mcap(path: Path, header: TraceHeader) -> TraceWriter:
+    """The MCAP :class:`TraceWriter` (:mod:`.mcap_trace`), imported only when used:
+    it needs the ``foxglove`` extra."""
+    why = missing_extra(path)
+    if why is not None:
+        raise TraceError(str(path), 0, why, None)
+    from .mcap_trace import McapTraceWriter
+
+    return McapTraceWriter(path, header)
+
+
 TRACE_FORMATS: dict[str, Callable[[Path, TraceHeader], TraceWriter]] = {
     ".jsonl": JsonLinesWriter,
+    ".mcap": _open_mcap,
 }
-"""The trace formats by file suffix: each opens a :class:`TraceWriter`."""
+"""The trace formats by file suffix: each opens a :class:`TraceWriter`.  JSON
+lines are the canonical format (no extra needed, read by any tool); MCAP holds
+the same records, and Foxglove's views beside them."""
 
 
 def open_trace(path: str | Path, header: TraceHeader) -> TraceWriter:
@@ -289,6 +338,20 @@ def _why(error: ValidationError | ValueError) -> str:
         at = where(tuple(first["loc"])) if first["loc"] else "record"
         return f"not a valid record: {at}: {first['msg']}"
     return f"not valid JSON: {error}"
+
+
+def load_trace(path: str | Path) -> Trace:
+    """Load a trace in the format its suffix names: :func:`read_trace` for JSON
+    lines, :func:`~.mcap_trace.read_mcap_trace` for ``.mcap`` (its errors are
+    :class:`TraceError` too, the records before the fault in ``error.trace``)."""
+    why = missing_extra(path)
+    if why is not None:
+        raise TraceError(str(path), 0, why, None)
+    if Path(path).suffix.lower() == ".mcap":
+        from .mcap_trace import read_mcap_trace
+
+        return read_mcap_trace(path)
+    return read_trace(path)
 
 
 def read_trace(path: str | Path) -> Trace:
