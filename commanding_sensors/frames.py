@@ -14,7 +14,7 @@ from enum import StrEnum
 from typing import Protocol
 
 from .commands import Command
-from .robot import BumperState, InfraredScan, Motion, RobotState, SonarScan
+from .robot import BumperState, CliffState, InfraredScan, Motion, RobotState, SonarScan
 
 __all__ = [
     "Behaviour",
@@ -32,10 +32,12 @@ class Frame:
 
     ``seq`` counts frames from 1; ``time`` is when the frame was made.  A reading
     that failed is ``None`` and ``errors`` says why (``{"sonar": "..."}``).
+    ``cliffs`` is ``None`` for a robot without cliff sensors (see
+    :class:`~commanding_sensors.robot.CliffSensing`).
     Plain slots, not pydantic: this is the hot path.
     """
 
-    __slots__ = ("bumpers", "errors", "infrared", "seq", "sonar", "state", "time")
+    __slots__ = ("bumpers", "cliffs", "errors", "infrared", "seq", "sonar", "state", "time")
 
     def __init__(
         self,
@@ -46,6 +48,7 @@ class Frame:
         bumpers: BumperState | None,
         state: RobotState | None,
         errors: dict[str, str] | None = None,
+        cliffs: CliffState | None = None,
     ) -> None:
         self.seq = seq
         self.time = time
@@ -54,6 +57,7 @@ class Frame:
         self.bumpers = bumpers
         self.state = state
         self.errors = errors or {}
+        self.cliffs = cliffs
 
     @property
     def motion(self) -> Motion | None:

@@ -13,6 +13,7 @@ A range of ``math.inf`` means *no echo*.
 from __future__ import annotations
 
 import math
+from collections.abc import Awaitable, Callable
 from enum import StrEnum
 from typing import Literal, NamedTuple, Protocol, runtime_checkable
 
@@ -108,6 +109,21 @@ class BumperState(BaseModel):
         return any(self.pressed)
 
 
+class CliffState(BaseModel):
+    """The cliff sensors (looking down for a floor): ``seen[i]`` is True while cliff
+    sensor ``i`` (its index among the description's cliff sensors) sees a drop-off."""
+
+    model_config = _READING
+
+    kind: Literal["cliffs"] = "cliffs"
+    time: float
+    seen: tuple[bool, ...]
+
+    @property
+    def any(self) -> bool:
+        return any(self.seen)
+
+
 class CommandOutOfLimits(CommandingSensorsError, ValueError):
     """A command asks for what this robot cannot do (too fast, a turn too small or
     too large for it).  Raised by :meth:`RobotLimits.check`, so the server refuses it
@@ -194,3 +210,24 @@ class Robot(Protocol):
     async def read_infrared(self) -> InfraredScan: ...
 
     async def read_bumpers(self) -> BumperState: ...
+
+
+@runtime_checkable
+class CliffSensing(Protocol):
+    """What a robot with cliff sensors adds to :class:`Robot` (optional: a robot
+    without them, the LABMATE, the Pioneer, a test double, need not have it).
+    ``cliff_count`` is how many it has (0: none, ``read_cliffs`` is never called);
+    ``read_cliffs`` may raise :class:`RobotError` like any reading."""
+
+    @property
+    def cliff_count(self) -> int: ...
+
+    async def read_cliffs(self) -> CliffState: ...
+
+
+def cliff_reader(robot: object) -> Callable[[], Awaitable[CliffState]] | None:
+    """``robot.read_cliffs`` if ``robot`` has cliff sensors, else ``None`` (what the
+    sensing task asks once, so a robot without them costs it nothing)."""
+    if isinstance(robot, CliffSensing) and robot.cliff_count > 0:
+        return robot.read_cliffs
+    return None

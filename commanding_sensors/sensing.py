@@ -14,7 +14,8 @@ The sensing cycle
 -----------------
 Each cycle reads the sonar ring (as long as the robot's firing schedule takes:
 0.3 s on the LABMATE, 0.32 s on the Pioneer 3-DX), then the state, the
-infrared sensors and the bumpers, keeps the state as the server's
+infrared sensors, the bumpers and, on a robot that has them (the Create 2), the
+cliff sensors (:func:`~commanding_sensors.robot.cliff_reader`), keeps the state as the server's
 (:meth:`Server.note_state`) and publishes one :class:`Frame`.
 
 How decisions are tied to the cycle (the hold protocol)
@@ -57,7 +58,7 @@ from typing import Annotated, TypeVar
 from pydantic import BaseModel, ConfigDict, Field
 
 from .frames import Frame, Reactor, Status, notify_attached, notify_detached, status_of
-from .robot import BumperState, Motion, Robot, RobotState
+from .robot import BumperState, Motion, Robot, RobotState, cliff_reader
 from .server import Client, Hold, Lock, Server
 
 logger = logging.getLogger("commanding_sensors.sensing")
@@ -192,6 +193,7 @@ class SensorHub:
         self.server = server
         self.robot = robot if robot is not None else server.robot
         self.config = config or HubConfig()
+        self._read_cliffs = cliff_reader(self.robot)  # None: no cliff sensors, never read
         # In the order they subscribed (a set's order would follow object identity,
         # which differs from process to process: same seed, same trace).
         self._subscribers: dict[Readings, None] = {}
@@ -362,12 +364,17 @@ class SensorHub:
         state = await self._read("state", robot.read_state, errors)
         infrared = await self._read("infrared", robot.read_infrared, errors)
         bumpers = await self._read("bumpers", robot.read_bumpers, errors)
+        cliffs = None
+        if self._read_cliffs is not None:
+            cliffs = await self._read("cliffs", self._read_cliffs, errors)
         if state is not None:
             server.note_state(state)
         if bumpers is not None:
             await self._bumpers(bumpers, state)
         self._seq += 1
-        self._publish(Frame(self._seq, loop.time(), sonar, infrared, bumpers, state, errors))
+        self._publish(
+            Frame(self._seq, loop.time(), sonar, infrared, bumpers, state, errors, cliffs)
+        )
 
     async def _read(
         self, name: str, read: Callable[[], Awaitable[T]], errors: dict[str, str]

@@ -32,8 +32,18 @@ LABMATE bumpers 0, 1, 6, 7; on any robot those its description puts ahead of the
 centre) backs away (GO-BKWD), one on the rear half (2, 3, 4, 5) moves forward, both
 halves: STOP (a deadlock that needs outside help).
 
+**Cliffs** (a robot with cliff sensors, the Create 2): a drop-off seen by a cliff
+sensor is an obstacle in that sensor's direction.  :func:`cliffs_as_obstacles`
+makes each logical sensor whose quarter holds a cliff sensor that sees one read
+close, at range 0 (the closest possible), before anything else looks at the
+distances: a front cliff blocks the way ahead and Table 1 turns as at a wall, a
+side one makes that side close.  Which cliff sensors look into which quarter
+(:class:`CliffSectors`) comes from their bearings in the description.  A frame
+without cliff readings (the LABMATE, the Pioneer) is read as before.
+
 The geometry (which sonars make each logical sensor, which bumpers are at the
-front) comes from the robot's description (default: the LABMATE).
+front, which cliff sensors look where) comes from the robot's description
+(default: the LABMATE).
 """
 
 from __future__ import annotations
@@ -41,26 +51,36 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ..commands import Command, CommandName
-from ..description import RobotDescription
+from ..description import RobotDescription, Sector, SensorKind
 from ..frames import Behaviour, Frame
 from ..robot import BumperState, Motion
-from ..sensors import ConfigError, Distances, ReactionConfig, ReactionSensors, SensorFailed
+from ..sensors import (
+    ConfigError,
+    Distance,
+    Distances,
+    ReactionConfig,
+    ReactionSensors,
+    SensorFailed,
+)
 from ..sensors.errors import explain, read_toml
 
 __all__ = [
     "PRIORITY",
     "AvoidanceConfig",
     "BumperHalves",
+    "CliffSectors",
     "CollisionAvoidance",
     "DecisionTable",
     "Row",
     "centring_turn",
+    "cliffs_as_obstacles",
     "contact_response",
     "either_turn",
     "shift_return",
@@ -286,6 +306,26 @@ class BumperHalves(NamedTuple):
 _LABMATE_HALVES = BumperHalves()
 
 
+class CliffSectors(NamedTuple):
+    """Which cliff sensors (by index) look into the quarter of each logical sensor
+    (the defaults: none, the LABMATE's)."""
+
+    left: frozenset[int] = frozenset()
+    right: frozenset[int] = frozenset()
+    frwd: frozenset[int] = frozenset()
+    bkwd: frozenset[int] = frozenset()
+
+    @classmethod
+    def of(cls, description: RobotDescription) -> CliffSectors:
+        """By each cliff sensor's bearing (one on a quarter's edge is in both)."""
+        quarters = (Sector.LEFT, Sector.RIGHT, Sector.FRONT, Sector.BACK)
+        return cls(*(frozenset(description.sector(SensorKind.CLIFF, q)) for q in quarters))
+
+
+CLIFF_DISTANCE = Distance("c", 1.0, 0.0, 0.0)
+"""What a logical sensor reads with a drop-off in its quarter: close, at range 0."""
+
+
 # -- the decisions besides Table 1, as pure functions ---------------------------------
 
 
@@ -315,6 +355,28 @@ def centring_turn(left: float, right: float, margin: float) -> CommandName | Non
     if not (math.isfinite(left) and math.isfinite(right)) or abs(left - right) < margin:
         return None
     return CommandName.TURN_LEFT if left > right else CommandName.TURN_RIGHT
+
+
+def cliffs_as_obstacles(
+    distances: Distances, seen: Sequence[bool], sectors: CliffSectors
+) -> Distances:
+    """``distances`` with each logical sensor whose quarter holds a cliff sensor
+    that sees a drop-off (``seen[i]``: cliff sensor ``i``) read as
+    :data:`CLIFF_DISTANCE`, blocked: Table 1 then reacts as to a wall there."""
+    seeing = {i for i, s in enumerate(seen) if s}
+    if not seeing:
+        return distances
+
+    def read(group: frozenset[int], distance: Distance) -> Distance:
+        return CLIFF_DISTANCE if group & seeing else distance
+
+    return replace(
+        distances,
+        left=read(sectors.left, distances.left),
+        right=read(sectors.right, distances.right),
+        frwd=read(sectors.frwd, distances.frwd),
+        bkwd=read(sectors.bkwd, distances.bkwd),
+    )
 
 
 def contact_response(
@@ -347,8 +409,8 @@ class CollisionAvoidance(Behaviour):
     bumper recovery, then (moving, nothing ahead) a shift under way or the
     centring of a narrow passage, then Table 1.  ``description`` is the robot
     (default: the LABMATE): the logical sensors group its sonars (a
-    :class:`ReactionConfig` given is checked against them) and its bumpers are
-    sorted into halves.
+    :class:`ReactionConfig` given is checked against them), its bumpers are
+    sorted into halves and its cliff sensors into quarters.
     """
 
     def __init__(
@@ -367,6 +429,7 @@ class CollisionAvoidance(Behaviour):
             else ReactionSensors(sensors, description)
         )
         self.halves = BumperHalves.of(description) if description else _LABMATE_HALVES
+        self.cliff_sectors = CliffSectors.of(description) if description else CliffSectors()
         self.config = config or AvoidanceConfig()
         self.name = name
         self.priority = priority
@@ -398,10 +461,13 @@ class CollisionAvoidance(Behaviour):
             self._reset_pending = False
             return Command.reset()
         try:
-            self.distances = distances = self.sensors.read(frame)
+            distances = self.sensors.read(frame)
         except SensorFailed:
             self.distances = None
             return Command.stop()  # blind: stand still
+        if frame.cliffs is not None:
+            distances = cliffs_as_obstacles(distances, frame.cliffs.seen, self.cliff_sectors)
+        self.distances = distances
         motion = frame.motion
         recovery = self._contact_recovery(frame.bumpers, motion)
         if recovery is not None:

@@ -18,9 +18,10 @@ margin), then the translation before it resumes, as the simulated LABMATE does.
 to Passive, enters Safe mode again.
 
 **Sensors** come from the stream, every 15 ms (:data:`STREAM_IDS`): bumps and wheel
-drops (7), the four cliffs (9-12), the OI mode (35), the encoder counts (43, 44)
-and the light bumper (45, 46-51).  Distance and angle (19, 20) are *not* used:
-firmware before 3.3.0 reports them wrongly, and the encoders give both.  Every
+drops (7), the four cliffs (9-12, :meth:`~Create2Robot.read_cliffs`), the OI mode
+(35), the encoder counts (43, 44) and the light bumper (45, 46-51).  Distance and
+angle (19, 20) are *not* used: firmware before 3.3.0 reports them wrongly, and the
+encoders give both.  Every
 ``read_*`` answers at once from the newest frame, so no call waits on the wire.
 
 **Emergencies.**  In Safe mode the OI itself drops to Passive (and stops the
@@ -52,6 +53,7 @@ from ..commands import Command, CommandName
 from ..description import RobotDescription, load_description
 from ..robot import (
     BumperState,
+    CliffState,
     InfraredScan,
     LinkState,
     Motion,
@@ -468,6 +470,18 @@ class Create2Robot:
         """(left, right)."""
         self._fresh("bumper")
         return BumperState(time=self._frame_at, pressed=self.hazards.bumps)
+
+    @property
+    def cliff_count(self) -> int:
+        """The four cliff sensors (packets 9-12)."""
+        return len(oi.CLIFFS)
+
+    async def read_cliffs(self) -> CliffState:
+        """(left, front left, front right, right): the description's cliff sensors'
+        order.  In Safe mode a cliff also drops the OI to Passive (see
+        *Emergencies*); in Full mode this is all that reports it."""
+        self._fresh("cliff")
+        return CliffState(time=self._frame_at, seen=self.hazards.cliffs)
 
     # ---- lifetime ------------------------------------------------------------------
 

@@ -37,6 +37,11 @@ run the program with ``clock.run(main(), realtime=...)`` with the same value.
   any turn and any translation to resume.
 - ``RESET``: zero the odometry; the motion goes on.
 
+**Cliffs.**  A description with cliff sensors (the Create 2's) gets
+:meth:`read_cliffs`: which of them see a drop-off of the world.  The simulated
+robot drives over a drop-off all the same (it only reports it); what stops a real
+Create 2 at one in Safe mode is its OI (the emulator models that).
+
 **Contact.**  A step that would make the body's outline cross a wall is not
 taken: the body stops dead (speeds and commands zeroed, motion ``stopped``),
 the bumpers touching the wall are pressed (and, while blocked, always the bumper
@@ -69,6 +74,7 @@ from ..commands import Command, CommandName
 from ..description import RobotDescription, load_description
 from ..robot import (
     BumperState,
+    CliffState,
     InfraredScan,
     Motion,
     Pose,
@@ -85,7 +91,7 @@ from .geometry import (
     segment_distance,
 )
 from .kinematics import DriveConfig, approach, arc, wrap
-from .sensors import BumperConfig, InfraredConfig, Sensors, SonarConfig
+from .sensors import BumperConfig, InfraredConfig, Sensors, SonarConfig, cliffs_seen
 from .telemetry import (
     CollisionRecord,
     CommandRecord,
@@ -359,6 +365,19 @@ class SimulatedRobot:
         state = BumperState(time=now, pressed=self._pressed())
         self._record(state)
         return state
+
+    @property
+    def cliff_count(self) -> int:
+        """How many cliff sensors the description has (0 on the LABMATE: the
+        sensing task then never calls :meth:`read_cliffs`)."""
+        return len(self.description.cliffs)
+
+    async def read_cliffs(self) -> CliffState:
+        """Which cliff sensors see a drop-off of the world (its ``cliffs`` areas) at
+        the true pose (noise-free: a drop-off is there or not).  Not kept in the
+        telemetry."""
+        now = self._catch_up()
+        return CliffState(time=now, seen=cliffs_seen(self.world, self.description, self._true))
 
     def _pressed(self) -> tuple[bool, ...]:
         """The bumpers: those whose probes sense a wall, and while the body is
