@@ -37,7 +37,12 @@ sensor is an obstacle in that sensor's direction.  :func:`cliffs_as_obstacles`
 makes each logical sensor whose quarter holds a cliff sensor that sees one read
 close, at range 0 (the closest possible), before anything else looks at the
 distances: a front cliff blocks the way ahead and Table 1 turns as at a wall, a
-side one makes that side close.  Which cliff sensors look into which quarter
+side one makes that side close.  But Table 1 alone does not keep the wheels on
+the floor: a cliff sensor sees the edge at the body's edge, a turn begun while
+still braking towards it swings a wheel over it, and a shift away from a side
+cliff can keep converging on it.  So a drop-off seen is first backed away from,
+as a bumper contact is, then turned away from once no cliff sensor sees it
+(:func:`cliff_response`).  Which cliff sensors look into which quarter
 (:class:`CliffSectors`) comes from their bearings in the description.  A frame
 without cliff readings (the LABMATE, the Pioneer) is read as before.
 
@@ -80,6 +85,7 @@ __all__ = [
     "DecisionTable",
     "Row",
     "centring_turn",
+    "cliff_response",
     "cliffs_as_obstacles",
     "contact_response",
     "either_turn",
@@ -314,12 +320,19 @@ class CliffSectors(NamedTuple):
     right: frozenset[int] = frozenset()
     frwd: frozenset[int] = frozenset()
     bkwd: frozenset[int] = frozenset()
+    rightward: frozenset[int] = frozenset()
+    """those to the right of the centre line (a drop-off there is turned away from
+    to the left)"""
 
     @classmethod
     def of(cls, description: RobotDescription) -> CliffSectors:
         """By each cliff sensor's bearing (one on a quarter's edge is in both)."""
         quarters = (Sector.LEFT, Sector.RIGHT, Sector.FRONT, Sector.BACK)
-        return cls(*(frozenset(description.sector(SensorKind.CLIFF, q)) for q in quarters))
+        left, right, frwd, bkwd = (
+            frozenset(description.sector(SensorKind.CLIFF, q)) for q in quarters
+        )
+        rightward = frozenset(i for i, s in enumerate(description.cliffs) if s.y < 0)
+        return cls(left, right, frwd, bkwd, rightward)
 
 
 CLIFF_DISTANCE = Distance("c", 1.0, 0.0, 0.0)
@@ -377,6 +390,27 @@ def cliffs_as_obstacles(
         frwd=read(sectors.frwd, distances.frwd),
         bkwd=read(sectors.bkwd, distances.bkwd),
     )
+
+
+def cliff_response(
+    seen: Sequence[bool], sectors: CliffSectors
+) -> tuple[CommandName, CommandName] | None:
+    """A drop-off seen: the move away from it (GO-FRWD from one behind, GO-BKWD from
+    one anywhere else, STOP for both) and the turn away from its side once clear,
+    as for a bumper contact; ``None``: no drop-off seen.  A cliff sensor sees the
+    edge at the body's edge, so the robot backs off before it turns: a turn begun
+    while still braking towards the edge would swing a wheel over it, and a side
+    cliff only turned from (a shift) can keep converging.  Only the cliff sensors
+    ``sectors`` places count."""
+    placed = sectors.left | sectors.right | sectors.frwd | sectors.bkwd
+    seeing = {i for i, s in enumerate(seen) if s} & placed
+    if not seeing:
+        return None
+    behind, elsewhere = bool(seeing & sectors.bkwd), bool(seeing - sectors.bkwd)
+    away = CommandName.TURN_LEFT if seeing & sectors.rightward else CommandName.TURN_RIGHT
+    if behind and elsewhere:
+        return CommandName.STOP, away
+    return (CommandName.GO_FRWD if behind else CommandName.GO_BKWD), away
 
 
 def contact_response(
@@ -465,11 +499,18 @@ class CollisionAvoidance(Behaviour):
         except SensorFailed:
             self.distances = None
             return Command.stop()  # blind: stand still
+        motion = frame.motion
+        cliff_clear = True
         if frame.cliffs is not None:
             distances = cliffs_as_obstacles(distances, frame.cliffs.seen, self.cliff_sectors)
+            response = cliff_response(frame.cliffs.seen, self.cliff_sectors)
+            if response is not None and motion is not Motion.ROTATING:
+                self.distances = distances
+                move, self._contact = response
+                return self._command(move, self.config.recovery_speed)
+            cliff_clear = not frame.cliffs.any
         self.distances = distances
-        motion = frame.motion
-        recovery = self._contact_recovery(frame.bumpers, motion)
+        recovery = self._contact_recovery(frame.bumpers, motion, cliff_clear)
         if recovery is not None:
             return recovery
         if motion is Motion.ROTATING:
@@ -489,17 +530,18 @@ class CollisionAvoidance(Behaviour):
         return self._table_1(distances, motion, blocked, frame.time)
 
     def _contact_recovery(
-        self, bumpers: BumperState | None, motion: Motion | None
+        self, bumpers: BumperState | None, motion: Motion | None, cliff_clear: bool = True
     ) -> Command | None:
-        """Stopped against something: move away from it; backed off it: turn away
-        from its side (so that the way back to the goal does not run into the same
-        corner again).  ``None``: no contact to recover from."""
+        """Stopped against something: move away from it; backed off it (or off a
+        drop-off: ``cliff_clear``): turn away from its side (so that the way back to
+        the goal does not run into the same corner again).  ``None``: no contact to
+        recover from."""
         if bumpers is None:
             return None
         if motion is Motion.STOPPED and any(bumpers.pressed):
             move, self._contact = contact_response(bumpers.pressed, self.halves)
             return self._command(move, self.config.recovery_speed)
-        if self._contact is not None and not any(bumpers.pressed):
+        if self._contact is not None and not any(bumpers.pressed) and cliff_clear:
             away, self._contact = self._contact, None
             if motion is Motion.BACKWARD:
                 return self._turn(away, self.config.turn_angle)
