@@ -32,8 +32,23 @@ LABMATE bumpers 0, 1, 6, 7; on any robot those its description puts ahead of the
 centre) backs away (GO-BKWD), one on the rear half (2, 3, 4, 5) moves forward, both
 halves: STOP (a deadlock that needs outside help).
 
+**Cliffs** (a robot with cliff sensors, the Create 2): a drop-off seen by a cliff
+sensor is an obstacle in that sensor's direction.  :func:`cliffs_as_obstacles`
+makes each logical sensor whose quarter holds a cliff sensor that sees one read
+close, at range 0 (the closest possible), before anything else looks at the
+distances: a front cliff blocks the way ahead and Table 1 turns as at a wall, a
+side one makes that side close.  But Table 1 alone does not keep the wheels on
+the floor: a cliff sensor sees the edge at the body's edge, a turn begun while
+still braking towards it swings a wheel over it, and a shift away from a side
+cliff can keep converging on it.  So a drop-off seen is first backed away from,
+as a bumper contact is, then turned away from once no cliff sensor sees it
+(:func:`cliff_response`).  Which cliff sensors look into which quarter
+(:class:`CliffSectors`) comes from their bearings in the description.  A frame
+without cliff readings (the LABMATE, the Pioneer) is read as before.
+
 The geometry (which sonars make each logical sensor, which bumpers are at the
-front) comes from the robot's description (default: the LABMATE).
+front, which cliff sensors look where) comes from the robot's description
+(default: the LABMATE).
 """
 
 from __future__ import annotations
@@ -41,26 +56,37 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ..commands import Command, CommandName
-from ..description import RobotDescription
+from ..description import RobotDescription, Sector, SensorKind
 from ..frames import Behaviour, Frame
 from ..robot import BumperState, Motion
-from ..sensors import ConfigError, Distances, ReactionConfig, ReactionSensors, SensorFailed
+from ..sensors import (
+    ConfigError,
+    Distance,
+    Distances,
+    ReactionConfig,
+    ReactionSensors,
+    SensorFailed,
+)
 from ..sensors.errors import explain, read_toml
 
 __all__ = [
     "PRIORITY",
     "AvoidanceConfig",
     "BumperHalves",
+    "CliffSectors",
     "CollisionAvoidance",
     "DecisionTable",
     "Row",
     "centring_turn",
+    "cliff_response",
+    "cliffs_as_obstacles",
     "contact_response",
     "either_turn",
     "shift_return",
@@ -286,6 +312,33 @@ class BumperHalves(NamedTuple):
 _LABMATE_HALVES = BumperHalves()
 
 
+class CliffSectors(NamedTuple):
+    """Which cliff sensors (by index) look into the quarter of each logical sensor
+    (the defaults: none, the LABMATE's)."""
+
+    left: frozenset[int] = frozenset()
+    right: frozenset[int] = frozenset()
+    frwd: frozenset[int] = frozenset()
+    bkwd: frozenset[int] = frozenset()
+    rightward: frozenset[int] = frozenset()
+    """those to the right of the centre line (a drop-off there is turned away from
+    to the left)"""
+
+    @classmethod
+    def of(cls, description: RobotDescription) -> CliffSectors:
+        """By each cliff sensor's bearing (one on a quarter's edge is in both)."""
+        quarters = (Sector.LEFT, Sector.RIGHT, Sector.FRONT, Sector.BACK)
+        left, right, frwd, bkwd = (
+            frozenset(description.sector(SensorKind.CLIFF, q)) for q in quarters
+        )
+        rightward = frozenset(i for i, s in enumerate(description.cliffs) if s.y < 0)
+        return cls(left, right, frwd, bkwd, rightward)
+
+
+CLIFF_DISTANCE = Distance("c", 1.0, 0.0, 0.0)
+"""What a logical sensor reads with a drop-off in its quarter: close, at range 0."""
+
+
 # -- the decisions besides Table 1, as pure functions ---------------------------------
 
 
@@ -315,6 +368,49 @@ def centring_turn(left: float, right: float, margin: float) -> CommandName | Non
     if not (math.isfinite(left) and math.isfinite(right)) or abs(left - right) < margin:
         return None
     return CommandName.TURN_LEFT if left > right else CommandName.TURN_RIGHT
+
+
+def cliffs_as_obstacles(
+    distances: Distances, seen: Sequence[bool], sectors: CliffSectors
+) -> Distances:
+    """``distances`` with each logical sensor whose quarter holds a cliff sensor
+    that sees a drop-off (``seen[i]``: cliff sensor ``i``) read as
+    :data:`CLIFF_DISTANCE`, blocked: Table 1 then reacts as to a wall there."""
+    seeing = {i for i, s in enumerate(seen) if s}
+    if not seeing:
+        return distances
+
+    def read(group: frozenset[int], distance: Distance) -> Distance:
+        return CLIFF_DISTANCE if group & seeing else distance
+
+    return replace(
+        distances,
+        left=read(sectors.left, distances.left),
+        right=read(sectors.right, distances.right),
+        frwd=read(sectors.frwd, distances.frwd),
+        bkwd=read(sectors.bkwd, distances.bkwd),
+    )
+
+
+def cliff_response(
+    seen: Sequence[bool], sectors: CliffSectors
+) -> tuple[CommandName, CommandName] | None:
+    """A drop-off seen: the move away from it (GO-FRWD from one behind, GO-BKWD from
+    one anywhere else, STOP for both) and the turn away from its side once clear,
+    as for a bumper contact; ``None``: no drop-off seen.  A cliff sensor sees the
+    edge at the body's edge, so the robot backs off before it turns: a turn begun
+    while still braking towards the edge would swing a wheel over it, and a side
+    cliff only turned from (a shift) can keep converging.  Only the cliff sensors
+    ``sectors`` places count."""
+    placed = sectors.left | sectors.right | sectors.frwd | sectors.bkwd
+    seeing = {i for i, s in enumerate(seen) if s} & placed
+    if not seeing:
+        return None
+    behind, elsewhere = bool(seeing & sectors.bkwd), bool(seeing - sectors.bkwd)
+    away = CommandName.TURN_LEFT if seeing & sectors.rightward else CommandName.TURN_RIGHT
+    if behind and elsewhere:
+        return CommandName.STOP, away
+    return (CommandName.GO_FRWD if behind else CommandName.GO_BKWD), away
 
 
 def contact_response(
@@ -347,8 +443,8 @@ class CollisionAvoidance(Behaviour):
     bumper recovery, then (moving, nothing ahead) a shift under way or the
     centring of a narrow passage, then Table 1.  ``description`` is the robot
     (default: the LABMATE): the logical sensors group its sonars (a
-    :class:`ReactionConfig` given is checked against them) and its bumpers are
-    sorted into halves.
+    :class:`ReactionConfig` given is checked against them), its bumpers are
+    sorted into halves and its cliff sensors into quarters.
     """
 
     def __init__(
@@ -367,6 +463,7 @@ class CollisionAvoidance(Behaviour):
             else ReactionSensors(sensors, description)
         )
         self.halves = BumperHalves.of(description) if description else _LABMATE_HALVES
+        self.cliff_sectors = CliffSectors.of(description) if description else CliffSectors()
         self.config = config or AvoidanceConfig()
         self.name = name
         self.priority = priority
@@ -398,12 +495,22 @@ class CollisionAvoidance(Behaviour):
             self._reset_pending = False
             return Command.reset()
         try:
-            self.distances = distances = self.sensors.read(frame)
+            distances = self.sensors.read(frame)
         except SensorFailed:
             self.distances = None
             return Command.stop()  # blind: stand still
         motion = frame.motion
-        recovery = self._contact_recovery(frame.bumpers, motion)
+        cliff_clear = True
+        if frame.cliffs is not None:
+            distances = cliffs_as_obstacles(distances, frame.cliffs.seen, self.cliff_sectors)
+            response = cliff_response(frame.cliffs.seen, self.cliff_sectors)
+            if response is not None and motion is not Motion.ROTATING:
+                self.distances = distances
+                move, self._contact = response
+                return self._command(move, self.config.recovery_speed)
+            cliff_clear = not frame.cliffs.any
+        self.distances = distances
+        recovery = self._contact_recovery(frame.bumpers, motion, cliff_clear)
         if recovery is not None:
             return recovery
         if motion is Motion.ROTATING:
@@ -423,17 +530,18 @@ class CollisionAvoidance(Behaviour):
         return self._table_1(distances, motion, blocked, frame.time)
 
     def _contact_recovery(
-        self, bumpers: BumperState | None, motion: Motion | None
+        self, bumpers: BumperState | None, motion: Motion | None, cliff_clear: bool = True
     ) -> Command | None:
-        """Stopped against something: move away from it; backed off it: turn away
-        from its side (so that the way back to the goal does not run into the same
-        corner again).  ``None``: no contact to recover from."""
+        """Stopped against something: move away from it; backed off it (or off a
+        drop-off: ``cliff_clear``): turn away from its side (so that the way back to
+        the goal does not run into the same corner again).  ``None``: no contact to
+        recover from."""
         if bumpers is None:
             return None
         if motion is Motion.STOPPED and any(bumpers.pressed):
             move, self._contact = contact_response(bumpers.pressed, self.halves)
             return self._command(move, self.config.recovery_speed)
-        if self._contact is not None and not any(bumpers.pressed):
+        if self._contact is not None and not any(bumpers.pressed) and cliff_clear:
             away, self._contact = self._contact, None
             if motion is Motion.BACKWARD:
                 return self._turn(away, self.config.turn_angle)
