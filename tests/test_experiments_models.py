@@ -5,6 +5,8 @@ Pioneer 3-DX over seeds 1-20 (about a second of wall time per run)."""
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 
 from commanding_sensors.tooling.runner import Experiment, run_sync
@@ -16,10 +18,7 @@ EXPERIMENTS: dict[str, Experiment] = {
     "experiment3": experiment3.EXPERIMENT,
 }
 SEEDS = {"labmate": range(1, 5), "p3dx": range(1, 21)}
-KNOWN_FAILURES = {
-    ("p3dx", "experiment2", 2): "Table 1 backs off a wall met square on (both sides close "
-    "with the front) while the navigator drives it back; the turn away then clips it",
-}
+KNOWN_FAILURES: dict[tuple[str, str, int], str] = {}
 """Runs that fail today, each with why; strict: one that starts passing fails the test,
 so the list only shrinks."""
 
@@ -45,3 +44,22 @@ def test_the_experiment_succeeds_on_the_robot(model: str, name: str, seed: int) 
     assert result.collisions == 0
     scans = result.trace.of_kind("sonar")
     assert scans and len(scans[0].ranges) == {"labmate": 24, "p3dx": 16}[model]
+
+
+def test_a_wall_met_square_on_is_backed_off_before_the_turn() -> None:
+    """Experiment 2, seed 2 on the P3-DX: the front and both sides turn close in
+    the same scan (Table 1: GO-BKWD).  Collision avoidance keeps backing until the
+    way ahead is clear and then turns, instead of leaving the navigator to drive
+    the slowly braking robot back into the wall until its bumpers touch."""
+    result = run_sync(EXPERIMENTS["experiment2"], seed=2, model="p3dx")
+    assert result.failures == []
+    assert not any(any(b.pressed) for b in result.trace.of_kind("bumpers"))
+    ours = [
+        d.winner.command.name
+        for d in result.trace.of_kind("decision")
+        if d.winner is not None and d.winner.client == "Collision Avoidance"
+    ]
+    first = ours.index("GO-BKWD")
+    backing = list(itertools.takewhile(lambda name: name == "GO-BKWD", ours[first:]))
+    assert len(backing) > 1  # it kept backing off
+    assert ours[first + len(backing)] in ("TURN-LEFT", "TURN-RIGHT")

@@ -26,6 +26,12 @@ clear gives a turn of ``shift_angle`` away from it and, once that side clears, a
 turn back), :func:`centring_turn` (in a narrow passage, both sides close, a small
 turn away from the nearer side now and then) and :func:`contact_response`.
 
+**Backing off**: when Table 1 backs off a wall met square on (GO-BKWD: the way
+ahead and both sides close), it keeps backing while the way ahead is still close
+(the table has nothing to say then, and the lower priorities would drive the
+robot forward again before a slowly braking robot has even reversed), then turns
+as TURN-L/R does.
+
 **Bumper recovery** (see :mod:`commanding_sensors.sensing` for the release
 policy): stopped with bumpers pressed, a contact on the front half (on the
 LABMATE bumpers 0, 1, 6, 7; on any robot those its description puts ahead of the
@@ -343,9 +349,9 @@ class _Shift(NamedTuple):
 class CollisionAvoidance(Behaviour):
     """The collision-avoidance client (a commanding sensor): ``react(frame)``.
 
-    Each frame goes through four pieces, the first with something to say wins:
-    bumper recovery, then (moving, nothing ahead) a shift under way or the
-    centring of a narrow passage, then Table 1.  ``description`` is the robot
+    Each frame goes through five pieces, the first with something to say wins:
+    bumper recovery, then a back-off under way, then (moving, nothing ahead) a
+    shift under way or the centring of a narrow passage, then Table 1.  ``description`` is the robot
     (default: the LABMATE): the logical sensors group its sonars (a
     :class:`ReactionConfig` given is checked against them) and its bumpers are
     sorted into halves.
@@ -384,6 +390,7 @@ class CollisionAvoidance(Behaviour):
         self._shift: _Shift | None = None
         self._rotated_at = -1.0
         self._contact: CommandName | None = None  # the turn away from the last contact
+        self._backing = False  # backing off a wall met square on (see _back_off)
         self._centred_at = -math.inf
 
     def prefer(self, distances: Distances) -> CommandName:
@@ -409,7 +416,11 @@ class CollisionAvoidance(Behaviour):
         if motion is Motion.ROTATING:
             self._rotated_at = frame.time
         if motion is not Motion.FORWARD and motion is not Motion.BACKWARD:
+            self._backing = False
             return None  # rotating (there is always room) or stopped
+        backing = self._back_off(distances, motion)
+        if backing is not None:
+            return backing
         left, right, frwd, bkwd = distances.labels
         blocked = (frwd if motion is Motion.FORWARD else bkwd) == "c"
         if not blocked:
@@ -438,6 +449,24 @@ class CollisionAvoidance(Behaviour):
             if motion is Motion.BACKWARD:
                 return self._turn(away, self.config.turn_angle)
         return None
+
+    def _back_off(self, distances: Distances, motion: Motion) -> Command | None:
+        """Backing off a wall met square on (Table 1's GO-BKWD: the way ahead and
+        both sides close): Table 1 has nothing to say while backing with the way
+        ahead still close, so the lower priorities would drive the robot forward
+        again before it has even stopped (a robot that brakes slowly never backs
+        off at all, and creeps into the wall).  So keep backing until the way ahead
+        is clear, then turn as TURN-L/R does.  ``None``: not backing off (or the way
+        behind is close: Table 1 takes over)."""
+        if not self._backing:
+            return None
+        if motion is not Motion.BACKWARD or distances.bkwd.label == "c":
+            self._backing = False
+            return None
+        if distances.frwd.label == "c":
+            return Command.go_backward(self.config.speed)
+        self._backing = False
+        return self._turn(self.prefer(distances), self.config.turn_angle)
 
     def _sides_trusted(self, frame: Frame) -> bool:
         """False for a scan fired (partly) while turning: the sides are not to be
@@ -493,6 +522,7 @@ class CollisionAvoidance(Behaviour):
         if name is None:
             return None
         self.fired += 1
+        self._backing = blocked and motion is Motion.FORWARD and name is CommandName.GO_BKWD
         if not blocked and left != right and name in _OPPOSITE:
             self._shift = _Shift("left" if left == "c" else "right", _OPPOSITE[name], now)
             return self._turn(name, self.config.shift_angle)
