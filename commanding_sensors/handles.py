@@ -264,6 +264,13 @@ class EmergencyExit:
         self.server.release_exit(self)
 
 
+class Unsubscribes(Protocol):
+    """What a :class:`Subscription` is closed through: a local server, or a remote
+    one's client side (:class:`~commanding_sensors.remote.RemoteServer`)."""
+
+    def unsubscribe(self, subscription: Subscription) -> None: ...
+
+
 class Subscription:
     """An async iterator over the server's records (``ServerRecord``).
 
@@ -272,7 +279,7 @@ class Subscription:
     server stops or when :meth:`close` is called.
     """
 
-    def __init__(self, server: ServerPort, size: int) -> None:
+    def __init__(self, server: Unsubscribes, size: int) -> None:
         self._server = server
         self._queue: deque[ServerRecord | None] = deque()
         self._size = size

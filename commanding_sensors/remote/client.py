@@ -53,6 +53,7 @@ from ..server import (
     LockError,
     Notice,
     ServerRecord,
+    Subscription,
 )
 from . import wire
 from .session import (
@@ -166,46 +167,11 @@ def _expect(reply: Reply, kind: type[BaseModel]) -> BaseModel:
     return reply
 
 
-class RemoteSubscription:
-    """An async iterator over the server's records, as they arrive on ``P/records``
-    (bounded as a local subscription is: the oldest are dropped and counted in
-    ``dropped``).  It ends when closed or when the remote server is left.  The
-    same queue as :class:`~commanding_sensors.handles.Subscription`, apart from it
-    because that one closes through a local server's port."""
-
-    def __init__(self, remote: RemoteServer, size: int) -> None:
-        self._remote = remote
-        self._queue: deque[ServerRecord | None] = deque()
-        self._size = size
-        self._ready = asyncio.Event()
-        self.dropped = 0
-        self.closed = False
-
-    def push(self, record: ServerRecord | None) -> None:
-        if len(self._queue) >= self._size:
-            self._queue.popleft()
-            self.dropped += 1
-        self._queue.append(record)
-        self._ready.set()
-
-    def close(self) -> None:
-        if not self.closed:
-            self.closed = True
-            self._remote._subscriptions.pop(self, None)
-            self.push(None)
-
-    def __aiter__(self) -> RemoteSubscription:
-        return self
-
-    async def __anext__(self) -> ServerRecord:
-        while not self._queue:
-            self._ready.clear()
-            await self._ready.wait()
-        record = self._queue.popleft()
-        if record is None:
-            self.closed = True
-            raise StopAsyncIteration
-        return record
+RemoteSubscription = Subscription
+"""The server's records as they arrive on ``P/records``: the same bounded queue as a
+local subscription (the oldest dropped and counted in ``dropped``), closed through
+:meth:`RemoteServer.unsubscribe`; it ends when closed or when the remote server is
+left."""
 
 
 class _Submission:
@@ -776,6 +742,10 @@ class RemoteServer:
         if name not in self._exits:
             self._exits[name] = RemoteExit(self, name)
         return self._exits[name]
+
+    def unsubscribe(self, subscription: Subscription) -> None:
+        """Stop sending to ``subscription`` (what :meth:`Subscription.close` calls)."""
+        self._subscriptions.pop(subscription, None)
 
     def subscribe(self) -> RemoteSubscription:
         """Every verdict, decision and notice the server publishes from now on."""
