@@ -14,7 +14,17 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "commanding_sensors"
 
 # Groups of modules, named by their dotted path inside the package.
-MODELS = {"commands", "clock", "robot", "decision", "frames", "errors", "body", "description"}
+MODELS = {
+    "commands",
+    "clock",
+    "robot",
+    "decision",
+    "frames",
+    "errors",
+    "body",
+    "description",
+    "lifetime",
+}
 CORE = {"arbitration", "handles"}
 SERVER = {"server"}
 SENSING = {"sensing"}

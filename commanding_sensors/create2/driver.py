@@ -41,6 +41,7 @@ the server's own deadman is set to.  A turn ends itself.
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import math
 from collections import deque
@@ -62,7 +63,7 @@ from ..robot import (
     RobotState,
     SonarScan,
 )
-from ..serial.link import Link, PseudoTerminal, open_link
+from ..serial.link import Link, PseudoTerminal, try_open_link
 from . import oi
 from .light import LightBumpModel
 from .oi import Hazards, Mode, Opcode, Packet
@@ -285,16 +286,15 @@ class Create2Robot:
         deadman, and after a link loss tries again every ``retry``."""
         while True:
             if self._port is None:
-                try:
-                    self._port = await open_link(
-                        self.url,
-                        self._on_data,
-                        self._on_lost,
-                        baudrate=self.baudrate,
-                        **self.serial_options,
-                    )
-                except OSError as exc:
-                    self._set_link(LinkState.DOWN, f"cannot open: {exc}")
+                self._port = await try_open_link(
+                    self.url,
+                    self._on_data,
+                    self._on_lost,
+                    on_failure=functools.partial(self._set_link, LinkState.DOWN),
+                    baudrate=self.baudrate,
+                    **self.serial_options,
+                )
+                if self._port is None:
                     await asyncio.sleep(self.retry)
                     continue
                 self._asked_at = -math.inf

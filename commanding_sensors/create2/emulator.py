@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 from ..commands import Command
 from ..robot import Robot, RobotError
-from ..serial.link import Link, PseudoTerminal, open_link
+from ..serial.link import PseudoTerminal, serve_link
 from . import oi
 from .light import LightBumpModel
 from .oi import Hazards, Mode, ModeMachine, OICommand, Opcode, Packet
@@ -310,29 +310,8 @@ async def serve_create2(
     """Serve ``robot`` over the OI on ``port`` (a pyserial URL, a
     :class:`PseudoTerminal` left open on exit, or ``None`` for a new one closed on
     exit).  Leaving the block stops the robot and ends the emulator's task."""
-    own = port is None
-    where = PseudoTerminal() if port is None else port
     emulator = Create2Emulator(robot, hazards=hazards, light=light)
-    link: Link | None = None
-
-    def on_lost(exc: Exception | None) -> None:
-        if exc is not None:
-            log.warning("create2 emulator: port lost: %s", exc)
-
-    try:
-        link = await open_link(where, emulator.feed, on_lost, baudrate=baudrate)
-        runner = asyncio.get_running_loop().create_task(emulator.run(link.write))
-        try:
-            path = where.path if isinstance(where, PseudoTerminal) else where
-            yield Served(path, emulator)
-        finally:
-            runner.cancel()
-            for outcome in await asyncio.gather(runner, return_exceptions=True):
-                if isinstance(outcome, Exception):
-                    log.error("create2 emulator: its task had failed: %r", outcome)
-    finally:
-        if link is not None:
-            link.close()
-            await asyncio.sleep(0)
-        if own and isinstance(where, PseudoTerminal):
-            where.close()
+    async with serve_link(
+        port, emulator.feed, emulator.run, baudrate=baudrate, name="create2 emulator"
+    ) as path:
+        yield Served(path, emulator)

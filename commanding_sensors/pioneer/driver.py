@@ -31,11 +31,10 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from types import TracebackType
-from typing import Self
 
 from ..commands import Command, CommandName
 from ..description import RobotDescription, load_description
+from ..lifetime import LinkKeeper
 from ..robot import (
     BumperState,
     InfraredScan,
@@ -113,7 +112,7 @@ class _Seen:
 Check = Callable[[_Seen], bool]
 
 
-class PioneerRobot:
+class PioneerRobot(LinkKeeper):
     """Implements :class:`~commanding_sensors.Robot` over ARCOS.
 
     ``port``: ``tcp://host:port`` or a serial device / pyserial URL, opened at
@@ -150,6 +149,7 @@ class PioneerRobot:
         if switch_baud is not None and switch_baud not in HOSTBAUD_CODES:
             raise ValueError(f"switch_baud {switch_baud}: one of {sorted(HOSTBAUD_CODES)}")
         self.port = port
+        self.label = f"pioneer {port}"
         self.baudrate = baudrate
         self.switch_baud = switch_baud
         self.params = params
@@ -622,40 +622,8 @@ class PioneerRobot:
 
     # ---- lifetime -----------------------------------------------------------------
 
-    async def __aenter__(self) -> Self:
-        self._keeper = asyncio.get_running_loop().create_task(self._keep_link())
-        try:
-            async with asyncio.timeout(self.connect_timeout):
-                while self.link is not LinkState.UP:
-                    await self._changed.wait()
-        except TimeoutError:
-            why = self._why
-            await self.aclose()
-            raise RobotError(
-                f"pioneer {self.port}: no link in {self.connect_timeout:g} s ({why})"
-            ) from None
-        return self
-
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        await self.aclose()
-
-    async def aclose(self) -> None:
-        """Stop the robot if the link is up (STOP, then CLOSE), end the link keeper,
-        close the port."""
-        if self.link is LinkState.UP:
-            with contextlib.suppress(RobotError):
-                await self.stop()
-        if self._keeper is not None:
-            self._keeper.cancel()
-            for outcome in await asyncio.gather(self._keeper, return_exceptions=True):
-                if isinstance(outcome, Exception):
-                    log.error("pioneer link task had failed: %r", outcome)
-            self._keeper = None
+    async def _close_link(self) -> None:
+        """CLOSE (after the STOP of leaving), then close the port."""
         self._send(self.connection.close())
         transport, self._transport = self._transport, None
         if transport is not None:

@@ -33,6 +33,7 @@ from enum import StrEnum
 
 from ..commands import Command
 from ..description import RobotDescription
+from ..lifetime import reap
 from ..robot import Motion, Robot, RobotError, RobotState
 from .link import PseudoTerminal, Transport
 from .protocol import Op, Packet, PacketDecoder, decode_command, encode_packet
@@ -469,10 +470,7 @@ async def serve(
             server.close()
             for host in list(hosts):
                 host.close()
-        runner.cancel()
-        for outcome in await asyncio.gather(runner, return_exceptions=True):
-            if isinstance(outcome, Exception):
-                log.error("the emulator's task had failed: %r", outcome)
+        await reap(runner, "arcos emulator")
         with contextlib.suppress(RobotError):
             await robot.stop()
         if transport is not None:

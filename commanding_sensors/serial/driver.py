@@ -27,15 +27,16 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import os
 import random
 from collections.abc import Callable
 from dataclasses import dataclass
-from types import TracebackType
 from typing import Any, Self, TypeVar
 
 from ..commands import Command
+from ..lifetime import LinkKeeper
 from ..robot import (
     BumperState,
     InfraredScan,
@@ -49,7 +50,7 @@ from ..robot import (
 )
 from .codec import Codec, Malformed
 from .framing import MAX_PAYLOAD, OVERHEAD, SEQ_MODULO
-from .link import Link, open_link
+from .link import Link, try_open_link
 from .messages import (
     LABMATE,
     VERSION,
@@ -113,7 +114,7 @@ _R = TypeVar("_R", bound=Reply)
 _Pending = asyncio.Future[tuple[Reply, float]]
 
 
-class SerialRobot:
+class SerialRobot(LinkKeeper):
     """Implements :class:`~commanding_sensors.Robot` over the serial protocol.
 
     ``url``: a pyserial URL or device path (``/dev/ttyUSB0``, ``socket://host:port``,
@@ -148,6 +149,7 @@ class SerialRobot:
         **serial_options: Any,
     ) -> None:
         self.url = url
+        self.label = f"serial {url}"
         limits = limits if limits is not None else RobotLimits()
         self.limits = fit_to_wire(limits) if isinstance(messages, LabmateMessages) else limits
         """What the robot at the other end can do (the server checks commands
@@ -200,11 +202,6 @@ class SerialRobot:
         """Seconds one attempt waits: ``timeout`` plus the wire time of the request
         and of the longest reply at ``baudrate``."""
         return self.timeout + (request_bytes + LONGEST_FRAME) * BITS_PER_BYTE / self.baudrate
-
-    async def wait_for(self, state: LinkState = LinkState.UP) -> None:
-        """Return once the link is in ``state`` (bound it with ``asyncio.timeout``)."""
-        while self.link is not state:
-            await self._changed.wait()
 
     def _set_link(self, state: LinkState, why: str = "") -> None:
         if state is self.link:
@@ -288,16 +285,15 @@ class SerialRobot:
 
     async def _connect(self) -> bool:
         if self._port is None:
-            try:
-                self._port = await open_link(
-                    self.url,
-                    self._on_data,
-                    self._on_lost,
-                    baudrate=self.baudrate,
-                    **self.serial_options,
-                )
-            except OSError as exc:
-                self._set_link(LinkState.DOWN, f"cannot open: {exc}")
+            self._port = await try_open_link(
+                self.url,
+                self._on_data,
+                self._on_lost,
+                on_failure=functools.partial(self._set_link, LinkState.DOWN),
+                baudrate=self.baudrate,
+                **self.serial_options,
+            )
+            if self._port is None:
                 return False
         try:
             self.welcome, _ = await self._exchange(Hello(VERSION, self.session), Welcome)
@@ -485,38 +481,9 @@ class SerialRobot:
         if device and not await asyncio.to_thread(os.path.exists, self.url):
             # a device path that is not there fails at once, not after connect_timeout
             raise RobotError(f"serial {self.url}: no such port")
-        self._keeper = asyncio.get_running_loop().create_task(self._keep_link())
-        try:
-            async with asyncio.timeout(self.connect_timeout):
-                await self.wait_for(LinkState.UP)
-        except TimeoutError:
-            why = self._why
-            await self.aclose()
-            raise RobotError(
-                f"serial {self.url}: no link in {self.connect_timeout:g} s ({why})"
-            ) from None
-        return self
+        return await super().__aenter__()
 
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        await self.aclose()
-
-    async def aclose(self) -> None:
-        """Stop the robot if the link is up, end the link keeper, close the port."""
-        if self.link is LinkState.UP:
-            with contextlib.suppress(RobotError):
-                await self.stop()
-        if self._keeper is not None:
-            self._keeper.cancel()
-            # gather, not suppress: a cancellation of *this* task must go on.
-            for outcome in await asyncio.gather(self._keeper, return_exceptions=True):
-                if isinstance(outcome, Exception):
-                    log.error("a link task had failed: %r", outcome)
-            self._keeper = None
+    async def _close_link(self) -> None:
         port, self._port = self._port, None
         if port is not None:
             port.close()

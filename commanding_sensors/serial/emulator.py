@@ -21,7 +21,7 @@ from ..commands import Command, CommandName
 from ..robot import INFRARED_COUNT, SONAR_COUNT, Robot, RobotError
 from .codec import Codec, Malformed
 from .framing import worth_logging
-from .link import Link, PseudoTerminal, open_link
+from .link import PseudoTerminal, serve_link
 from .messages import (
     VERSION,
     Ack,
@@ -310,35 +310,9 @@ async def serve(
     same "cable"), or ``None`` for a new pseudo-terminal (closed on exit).
     ``on_session`` and ``world``: see :class:`Emulator`.
     Leaving the block stops the robot and ends the emulator's tasks."""
-    own = port is None
-    where = PseudoTerminal() if port is None else port
     emulator = Emulator(robot, watchdog=watchdog, on_session=on_session, world=world)
-    lost = asyncio.Event()
-
-    def on_lost(exc: Exception | None) -> None:
-        if exc is not None:
-            log.warning("emulator: port lost: %s", exc)
-        lost.set()
-
-    link: Link | None = None
-    try:
-        link = await open_link(where, emulator.feed, on_lost, baudrate=baudrate)
-        runner = asyncio.get_running_loop().create_task(emulator.run(link.write))
-        try:
-            path = where.path if isinstance(where, PseudoTerminal) else where
-            yield Served(path, emulator)
-        finally:
-            runner.cancel()
-            # gather, not suppress: a cancellation of *this* task must go on.
-            for outcome in await asyncio.gather(runner, return_exceptions=True):
-                if isinstance(outcome, Exception):
-                    log.error("a link task had failed: %r", outcome)
-    finally:
-        if link is not None:
-            link.close()
-            await asyncio.sleep(0)  # let the transports finish closing
-        if own and isinstance(where, PseudoTerminal):
-            where.close()
+    async with serve_link(port, emulator.feed, emulator.run, baudrate=baudrate) as path:
+        yield Served(path, emulator)
 
 
 def back_to_start(robot: Robot) -> OnSession | None:

@@ -11,6 +11,10 @@ handler that is not file-based), which pyserial-asyncio cannot watch, gets a
 :class:`ThreadedLink`: a reader thread and a writer thread do pyserial's blocking
 calls and hand the bytes to the event loop.
 
+:func:`serve_link` is the robot's side of a link: an emulator's task, fed by it,
+for as long as a block runs (the LABMATE's and the Create 2's emulators serve
+through it).
+
 A :class:`PseudoTerminal` keeps its own slave side open for as long as it lives, so
 a client may close the port and open it again (reading the master never sees the
 slave hang up), and the slave starts in raw mode, so nothing is echoed or
@@ -20,19 +24,23 @@ translated before a client has configured it.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import os
 import queue
 import threading
 import tty
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable, Coroutine
 from typing import Any, Protocol
 
 import serial
 import serial_asyncio
 
+from ..lifetime import reap
+
 OnData = Callable[[bytes], None]
 OnLost = Callable[[Exception | None], None]
+Write = Callable[[bytes], None]
 
 log = logging.getLogger(__name__)
 
@@ -125,6 +133,64 @@ async def open_link(
         return ThreadedLink(loop, instance, on_data, on_lost)
     link: Link = serial_asyncio.SerialTransport(loop, forward, instance)
     return link
+
+
+async def try_open_link(
+    port: str | PseudoTerminal,
+    on_data: OnData,
+    on_lost: OnLost,
+    *,
+    on_failure: Callable[[str], None],
+    baudrate: int = 9600,
+    **serial_options: Any,
+) -> Link | None:
+    """:func:`open_link`, or ``None`` when the port cannot be opened, after
+    ``on_failure`` was told why (``"cannot open: ..."``): how a driver's link
+    keeper opens its port, to try again later."""
+    try:
+        return await open_link(port, on_data, on_lost, baudrate=baudrate, **serial_options)
+    except OSError as exc:
+        on_failure(f"cannot open: {exc}")
+        return None
+
+
+@contextlib.asynccontextmanager
+async def serve_link(
+    port: str | PseudoTerminal | None,
+    on_data: OnData,
+    run: Callable[[Write], Coroutine[Any, Any, None]],
+    *,
+    baudrate: int = 9600,
+    name: str = "emulator",
+) -> AsyncIterator[str]:
+    """The robot's side of a link, for as long as the block runs: opens ``port``
+    (a pyserial URL, an existing :class:`PseudoTerminal`, left open on exit so a
+    new emulator can take over the same "cable", or ``None`` for a new
+    pseudo-terminal, closed on exit) with ``on_data`` receiving, runs
+    ``run(write)`` as one task, and yields the path a driver opens.  Leaving the
+    block cancels and reaps that task (an emulator stops its robot as it ends),
+    then closes the link.  ``name`` starts the log lines."""
+    own = port is None
+    where = PseudoTerminal() if port is None else port
+
+    def on_lost(exc: Exception | None) -> None:
+        if exc is not None:
+            log.warning("%s: port lost: %s", name, exc)
+
+    link: Link | None = None
+    try:
+        link = await open_link(where, on_data, on_lost, baudrate=baudrate)
+        runner = asyncio.get_running_loop().create_task(run(link.write), name=name)
+        try:
+            yield where.path if isinstance(where, PseudoTerminal) else where
+        finally:
+            await reap(runner, name)
+    finally:
+        if link is not None:
+            link.close()
+            await asyncio.sleep(0)  # let the transports finish closing
+        if own and isinstance(where, PseudoTerminal):
+            where.close()
 
 
 class ThreadedLink:
