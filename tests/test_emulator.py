@@ -25,6 +25,7 @@ from typing import Any
 import pytest
 
 from commanding_sensors import Command, Motion, Pose
+from commanding_sensors.description import load_description
 from commanding_sensors.serial.codec import Codec
 from commanding_sensors.serial.driver import SerialRobot
 from commanding_sensors.serial.emulator import back_to_start, serve
@@ -33,7 +34,12 @@ from commanding_sensors.serial.messages import Execute, Hello, Read, Reading, St
 from commanding_sensors.sim import SimulatedRobot
 from commanding_sensors.testing import RecordingRobot
 from commanding_sensors.tooling.emulator import ROBOTS as FACTORIES
-from commanding_sensors.tooling.emulator import Serving, experiment_world, parse_args
+from commanding_sensors.tooling.emulator import (
+    Serving,
+    experiment_world,
+    parse_args,
+    serial_server,
+)
 
 FAST: dict[str, Any] = {"timeout": 0.2, "backoff": (0.02, 0.2), "connect_timeout": 5.0}
 TIMEOUT = 20.0
@@ -170,6 +176,28 @@ def test_only_a_simulator_is_put_back() -> None:
     assert back_to_start(RecordingRobot()) is None
     serving = FACTORIES["recording"](parse_args(["--robot", "recording"]))
     assert serving.on_session is None
+
+
+@pytest.mark.parametrize("model", ["labmate", "p3dx", "create2"])
+def test_the_welcome_announces_the_served_model_s_sensors(model: str) -> None:
+    """Whatever ``--model`` simulates, served over the LABMATE's protocol, its
+    ``WELCOME`` counts that model's sonars, infrared sensors and bumpers, and the
+    sonar reads carry as many ranges."""
+    args = parse_args(["--robot", "sim", "--model", model, "--protocol", "labmate"])
+    serving = FACTORIES["sim"](args)
+    description = load_description(model)
+    counts = (len(description.sonars), len(description.infrared), len(description.bumpers))
+
+    async def hello() -> None:
+        async with serial_server(args, serving) as served:
+            async with SerialRobot(served.path, **FAST) as driver:
+                welcome = driver.welcome
+                assert welcome is not None
+                assert (welcome.sonars, welcome.infrared, welcome.bumpers) == counts
+                assert len((await driver.read_bumpers()).pressed) == counts[2]
+
+    real_time(hello)
+    assert counts != (24, 8, 8) or model == "labmate"
 
 
 def test_each_experiment_has_its_world() -> None:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 from ..body import BUMPER_COUNT
 from ..commands import Command, CommandName
+from ..description import RobotDescription
 from ..robot import INFRARED_COUNT, SONAR_COUNT, Robot, RobotError
 from .codec import Codec, Malformed
 from .framing import worth_logging
@@ -91,6 +92,9 @@ class Emulator:
 
     ``world``: the name and digest of the world the robot is in, announced in
     every ``WELCOME`` so that a driver can refuse to run against the wrong one.
+
+    ``description``: the robot's; ``WELCOME`` announces its numbers of sonars,
+    infrared sensors and bumpers (``None``: the LABMATE's, 24, 8 and 8).
     """
 
     def __init__(
@@ -98,16 +102,22 @@ class Emulator:
         robot: Robot,
         *,
         watchdog: float | None = 2.0,
-        bumpers: int = BUMPER_COUNT,
         codec: Codec | None = None,
         on_session: OnSession | None = None,
         world: tuple[str, bytes] | None = None,
+        description: RobotDescription | None = None,
     ) -> None:
         self.robot = robot
         self.world = world
         self.on_session = on_session
         self.watchdog = watchdog
-        self.bumpers = bumpers
+        d = description
+        self.sensors = (
+            (len(d.sonars), len(d.infrared), len(d.bumpers))
+            if d is not None
+            else (SONAR_COUNT, INFRARED_COUNT, BUMPER_COUNT)
+        )
+        """The numbers of sonars, infrared sensors and bumpers ``WELCOME`` announces."""
         self.codec = codec or Codec()
         self.stats = EmulatorStats()
         self.connected = False
@@ -232,7 +242,7 @@ class Emulator:
                 if version != VERSION:
                     log.warning("emulator: driver speaks version %d, this is %d", version, VERSION)
                 name, digest = self.world or ("", b"")
-                return Welcome(VERSION, SONAR_COUNT, INFRARED_COUNT, self.bumpers, name, digest)
+                return Welcome(VERSION, *self.sensors, name, digest)
             case Ping():
                 return Ack()
             case Execute(command):
@@ -304,13 +314,16 @@ async def serve(
     watchdog: float | None = 2.0,
     on_session: OnSession | None = None,
     world: tuple[str, bytes] | None = None,
+    description: RobotDescription | None = None,
 ) -> AsyncIterator[Served]:
     """Serve ``robot`` on ``port``: a pyserial URL, an existing
     :class:`PseudoTerminal` (left open on exit, so a new emulator can take over the
     same "cable"), or ``None`` for a new pseudo-terminal (closed on exit).
-    ``on_session`` and ``world``: see :class:`Emulator`.
+    ``on_session``, ``world`` and ``description``: see :class:`Emulator`.
     Leaving the block stops the robot and ends the emulator's tasks."""
-    emulator = Emulator(robot, watchdog=watchdog, on_session=on_session, world=world)
+    emulator = Emulator(
+        robot, watchdog=watchdog, on_session=on_session, world=world, description=description
+    )
     async with serve_link(port, emulator.feed, emulator.run, baudrate=baudrate) as path:
         yield Served(path, emulator)
 

@@ -45,7 +45,7 @@ from pathlib import Path
 from ..create2.emulator import HazardSource, serve_create2
 from ..create2.emulator import Served as Create2Served
 from ..create2.oi import Hazards
-from ..description import load_description
+from ..description import RobotDescription, load_description
 from ..pioneer.emulator import DEFAULT_PORT
 from ..pioneer.emulator import serve as serve_arcos
 from ..robot import Robot
@@ -55,7 +55,7 @@ from ..sim.sensors import cliffs_seen, wheels_dropped
 from ..testing import RecordingRobot
 from .runner import world_identity
 
-__all__ = ["ROBOTS", "Serving", "experiment_world", "main", "parse_args"]
+__all__ = ["ROBOTS", "Serving", "experiment_world", "main", "parse_args", "serial_server"]
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +95,8 @@ class Serving:
     """the served world's name and digest, announced at ``HELLO``"""
     hazards: HazardSource | None = None
     """A simulated Create 2's cliff sensors and wheel drops, for ``--model create2``."""
+    description: RobotDescription | None = None
+    """The simulated robot's: its sensors are what ``WELCOME`` announces."""
 
 
 def _simulator(args: argparse.Namespace) -> Serving:
@@ -126,7 +128,7 @@ def _simulator(args: argparse.Namespace) -> Serving:
         f"the simulated {description.name} in {path} (start x={x:g} m, y={y:g} m, heading "
         f"{math.degrees(heading):g}°; seed {args.seed}; {sessions})"
     )
-    return Serving(robot, on_session, about, world_identity(world), hazards)
+    return Serving(robot, on_session, about, world_identity(world), hazards, description)
 
 
 def create2_hazards(robot: SimulatedRobot) -> HazardSource:
@@ -270,6 +272,26 @@ async def _main_arcos(args: argparse.Namespace, serving: Serving) -> int:
     return 0
 
 
+def serial_server(
+    args: argparse.Namespace, serving: Serving
+) -> AbstractAsyncContextManager[Served | Create2Served]:
+    """What serves ``serving`` over a serial port for ``args``: the Open Interface
+    (no sessions, no watchdog) or the LABMATE's protocol."""
+    if _protocol(args) == "oi":
+        return serve_create2(
+            serving.robot, args.port, baudrate=args.baudrate or 115200, hazards=serving.hazards
+        )
+    return serve(
+        serving.robot,
+        args.port,
+        baudrate=args.baudrate or 9600,
+        watchdog=args.watchdog or None,
+        on_session=serving.on_session,
+        world=serving.world,
+        description=serving.description,
+    )
+
+
 async def _main(args: argparse.Namespace, serving: Serving) -> int:
     if _protocol(args) == "arcos":
         return await _main_arcos(args, serving)
@@ -281,20 +303,7 @@ async def _main(args: argparse.Namespace, serving: Serving) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     try:
-        server: AbstractAsyncContextManager[Served | Create2Served]
-        if _protocol(args) == "oi":  # the Open Interface: no sessions, no watchdog
-            server = serve_create2(
-                serving.robot, args.port, baudrate=args.baudrate or 115200, hazards=serving.hazards
-            )
-        else:
-            server = serve(
-                serving.robot,
-                args.port,
-                baudrate=args.baudrate or 9600,
-                watchdog=args.watchdog or None,
-                on_session=serving.on_session,
-                world=serving.world,
-            )
+        server = serial_server(args, serving)
         async with server as served:
             print(f"emulator: serving {serving.about}", file=sys.stderr, flush=True)
             print(served.path, flush=True)
