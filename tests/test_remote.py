@@ -25,7 +25,15 @@ from commanding_sensors.remote import (
     ZenohSettings,
 )
 from commanding_sensors.remote.watch import render, watch
-from commanding_sensors.remote.wire import Keys, Submit, decode_reply, encode
+from commanding_sensors.remote.wire import (
+    Keys,
+    Submit,
+    WireError,
+    decode,
+    decode_reply,
+    encode,
+    encode_submit,
+)
 from commanding_sensors.server import Notice, ServerConfig
 from commanding_sensors.sim import SimulatedRobot, World
 from commanding_sensors.testing import RecordingRobot
@@ -103,6 +111,39 @@ async def test_a_remote_submit_gets_the_same_verdict_as_a_local_one() -> None:
         assert bridge.remote.keys() == {"teleop"}
         await until(lambda: remote.control is not None, "the status")
         assert remote.control is not None and remote.control.client == "teleop"
+
+
+@pytest.mark.parametrize(
+    ("priority", "frame", "release"), [(None, None, False), (1, 7, True), (10, 0, False)]
+)
+def test_the_quick_submit_encoding_is_the_submit_the_server_validates(
+    priority: int | None, frame: int | None, release: bool
+) -> None:
+    for command in (Command.go_forward(0.2), Command.velocity(-0.1, 0.5, ttl=2.0), Command.stop()):
+        payload = encode_submit('na"me', "ab-1", command, priority, frame, release)
+        expected = Submit(
+            client='na"me', submission="ab-1", command=command, priority=priority,
+            frame=frame, release=release,
+        )  # fmt: skip
+        assert decode(Submit, payload, "submit") == expected
+
+
+async def test_remote_history_and_subscriptions_see_every_record_in_order() -> None:
+    robot = RecordingRobot()
+    async with served(robot) as (server, _, remote):
+        teleop = await remote.connect("teleop")
+        for speed in (0.1, 0.2):  # no subscription: decisions kept undecoded
+            await teleop.submit(Command.go_forward(speed))
+        stream = remote.subscribe()
+        await until(lambda: len(remote.history) == 2, "the first decisions")
+        await teleop.submit(Command.go_forward(0.3))
+        await until(lambda: len(remote.history) == 3, "the third decision")
+        assert [d.id for d in remote.history] == [d.id for d in server.history]
+        seen = [await anext(stream), await anext(stream)]
+        assert [r.kind for r in seen] == ["verdict", "decision"]
+        with pytest.raises(WireError, match=r"priority: .* got 11"):
+            teleop.submit_nowait(Command.stop(), priority=11)
+        stream.close()
 
 
 async def test_a_remote_client_contests_priority_with_a_local_one() -> None:

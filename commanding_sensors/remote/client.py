@@ -41,7 +41,7 @@ from typing import TypeVar, cast
 import zenoh
 from pydantic import BaseModel, ValidationError
 
-from ..commands import Command, Verdict
+from ..commands import PRIORITY_HIGHEST, PRIORITY_LOWEST, Command, Verdict
 from ..errors import CommandingSensorsError, explain
 from ..frames import Frame, Reactor, Status, notify_attached, notify_detached, status_of
 from ..robot import CommandOutOfLimits, RobotState
@@ -85,7 +85,6 @@ from .wire import (
     SetPriority,
     Snapshot,
     SnapshotReply,
-    Submit,
     Trigger,
     Unlock,
     WireError,
@@ -94,6 +93,7 @@ from .wire import (
     decode_record,
     decode_reply,
     encode,
+    encode_submit,
 )
 
 __all__ = [
@@ -179,25 +179,26 @@ class _Submission:
     (the same id) if unanswered within the timeout, its verdict or its refusal
     into ``future`` when its :class:`~.wire.Answer` comes."""
 
-    __slots__ = ("attempts", "client", "future", "payload", "request", "timer")
+    __slots__ = ("attempts", "client", "command", "future", "id", "payload", "timer")
 
-    def __init__(self, client: RemoteClient, request: Submit) -> None:
+    def __init__(self, client: RemoteClient, id: str, command: Command, payload: bytes) -> None:
         self.client = client
-        self.request = request
-        self.payload = encode(request)
+        self.id = id
+        self.command = command
+        self.payload = payload
         loop = client.remote._loop
         self.future: asyncio.Future[Verdict] = loop.create_future()
         self.future.add_done_callback(self._settled)
         self.attempts = 0
         self.timer: asyncio.TimerHandle | None = None
-        client._pending[request.submission] = self
+        client._pending[id] = self
         self._send()
 
     def _send(self) -> None:
         self.attempts += 1
         remote = self.client.remote
+        remote._publish_submit(self.payload)  # first: the timer is not on its path
         self.timer = remote._loop.call_later(remote.timeout, self._unanswered)
-        remote._publish_submit(self.payload)
 
     def _unanswered(self) -> None:
         self.timer = None
@@ -209,7 +210,7 @@ class _Submission:
         else:
             self.future.set_exception(
                 RemoteError(
-                    f"{self.request.command}: no verdict within {remote.timeout:g} s "
+                    f"{self.command}: no verdict within {remote.timeout:g} s "
                     f"({self.attempts} attempts)"
                 )
             )
@@ -226,11 +227,11 @@ class _Submission:
         if self.timer is not None:
             self.timer.cancel()
             self.timer = None
-        self.client._settled(self.request.submission)
+        client = self.client
+        client._settled(self.id)
         if future.cancelled():  # withdraw it at the server, if it is not decided yet
-            request = self.request
-            withdraw = Withdraw(client=request.client, submission=request.submission)
-            self.client.remote._send(withdraw, lambda reply: None)
+            withdraw = Withdraw(client=client.name, submission=self.id)
+            client.remote._send(withdraw, lambda reply: None)
 
 
 class RemoteClient:
@@ -291,15 +292,22 @@ class RemoteClient:
             raise TypeError(f"command: expected a Command, got {command!r}")
         if not self.connected:
             raise ClientDisconnected(f"client {self.name!r} is disconnected")
-        request = Submit(
-            client=self.name,
-            submission=f"{self._tag}-{next(self._ids)}",
-            command=command,
-            priority=priority,
-            frame=frame,
-            release=release,
-        )
-        return _Submission(self, request).future
+        if priority is not None and not (
+            type(priority) is int and PRIORITY_HIGHEST <= priority <= PRIORITY_LOWEST
+        ):
+            raise WireError(
+                f"priority: expected a whole number from {PRIORITY_HIGHEST} to "
+                f"{PRIORITY_LOWEST}, got {priority!r}"
+            )
+        if frame is not None and type(frame) is not int:
+            raise TypeError(f"frame: expected a frame's sequence number, got {frame!r}")
+        if type(release) is not bool:
+            raise TypeError(f"release: expected True or False, got {release!r}")
+        # Encoded here, not through a Submit model: this is every command's path
+        # (the server validates the payload as a Submit).
+        id = f"{self._tag}-{next(self._ids)}"
+        payload = encode_submit(self.name, id, command, priority, frame, release)
+        return _Submission(self, id, command, payload).future
 
     async def submit(
         self, command: Command, *, priority: int | None = None, release: bool = False
@@ -462,6 +470,9 @@ class RemoteServer:
         self.retries = retries
         self.subscriber_queue = subscriber_queue
         self._history: deque[Decision] = deque(maxlen=history_size)
+        self._undecoded: deque[bytes] = deque(maxlen=history_size)
+        """Decisions as they came, decoded when ``history`` is next read (appended
+        on Zenoh's thread: see :meth:`_on_record`)."""
         self._status: wire.Status | None = None
         self._clients: dict[str, RemoteClient] = {}  # connected
         self._answering: dict[str, RemoteClient] = {}  # connected, or awaiting verdicts
@@ -487,7 +498,7 @@ class RemoteServer:
                 keys.submit, congestion_control=zenoh.CongestionControl.DROP, express=True
             )
             self._entities += [self._reacted_out, self._submit_out]
-            records = self._in_thread(decode_record, self._record)
+            records = zenoh.handlers.Callback(self._on_record(), indirect=False)
             self._entities.append(session.declare_subscriber(keys.records, records))
             self._entities.append(
                 session.declare_subscriber(
@@ -512,6 +523,7 @@ class RemoteServer:
             raise
         self.server_present = True  # it answered (its token may still be on its way)
         if isinstance(snapshot, SnapshotReply):
+            self._undecoded.clear()  # (the snapshot has them)
             self._history.extend(snapshot.history)
             self._note_status(snapshot.status)
         return self
@@ -616,8 +628,49 @@ class RemoteServer:
 
     # ------------------------------------------------------------------ what arrives
 
+    def _on_record(self) -> Callable[[zenoh.Sample], None]:
+        """The records subscriber's callback (on a Zenoh thread).
+
+        Every command brings two records (its verdict, its decision).  With no
+        subscription here, nobody reads the verdicts, and the decisions are only
+        kept for ``history``: the callback then drops the one and files the other
+        undecoded, with no pydantic and no hop into the loop, so that it holds
+        the GIL for a moment only while the loop is sending the next command.
+        Anything else (notices, or every record for a subscription) is decoded
+        here and handled on the loop."""
+        queued = to_loop(self._loop, self._record)
+        subscriptions, undecoded = self._subscriptions, self._undecoded
+
+        def received(sample: zenoh.Sample) -> None:
+            payload = sample.payload.to_bytes()
+            if not subscriptions:
+                if payload.startswith(b'{"kind":"verdict"'):
+                    return
+                if payload.startswith(b'{"kind":"decision"'):
+                    undecoded.append(payload)
+                    return
+            try:
+                queued(decode_record(payload))
+            except WireError as error:
+                logger.debug("%s", error)
+
+        return received
+
+    def _decode_history(self) -> None:
+        """Decode the decisions filed undecoded, in order, into ``_history``."""
+        while self._undecoded:
+            payload = self._undecoded.popleft()
+            try:
+                decision = decode_record(payload)
+            except WireError as error:
+                logger.debug("%s", error)
+                continue
+            if isinstance(decision, Decision):
+                self._history.append(decision)
+
     def _record(self, record: ServerRecord) -> None:
         if isinstance(record, Decision):
+            self._decode_history()  # those filed before it come first
             self._history.append(record)
         elif isinstance(record, Notice) and record.event == "disconnect" and record.client:
             client = self._clients.get(record.client)
@@ -756,6 +809,7 @@ class RemoteServer:
     async def snapshot(self) -> SnapshotReply:
         """The server's status and history now (also kept as ``status``, ``history``)."""
         reply = cast(SnapshotReply, _expect(await self._request(Snapshot()), SnapshotReply))
+        self._undecoded.clear()
         self._history.clear()
         self._history.extend(reply.history)
         self._note_status(reply.status)
@@ -776,6 +830,7 @@ class RemoteServer:
 
     @property
     def history(self) -> tuple[Decision, ...]:
+        self._decode_history()
         return tuple(self._history)
 
     @property

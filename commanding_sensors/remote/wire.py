@@ -29,12 +29,13 @@ does this).
 
 from __future__ import annotations
 
+import json
 import re
 from typing import Annotated, Literal, TypeVar
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from ..commands import CommandField, Priority, Verdict
+from ..commands import Command, CommandField, Priority, Verdict
 from ..errors import CommandingSensorsError, explain
 from ..frames import Frame
 from ..robot import BumperState, InfraredScan, RobotState, SonarScan
@@ -75,6 +76,7 @@ __all__ = [
     "decode_reply",
     "decode_request",
     "encode",
+    "encode_submit",
 ]
 
 _FORBIDDEN_IN_A_CHUNK = re.compile(r"[/*$?#\x00-\x1f]")
@@ -485,3 +487,34 @@ def decode_record(payload: bytes | None) -> ServerRecord:
 
 def encode(message: BaseModel) -> bytes:
     return message.model_dump_json().encode()
+
+
+def encode_submit(
+    client: str,
+    submission: str,
+    command: Command,
+    priority: int | None = None,
+    frame: int | None = None,
+    release: bool = False,
+) -> bytes:
+    """The JSON of ``Submit(client=..., ...)`` with what is at its default left
+    out, without building the model: a client's hot path.  The values must be
+    valid already (the client's name was checked at connect, ``command`` is a
+    :class:`~commanding_sensors.commands.Command`); the server validates the
+    payload as a :class:`Submit` all the same."""
+    parts = [
+        b'{"op":"submit","client":',
+        json.dumps(client).encode(),
+        b',"submission":',
+        json.dumps(submission).encode(),
+        b',"command":',
+        command.model_dump_json(exclude_none=True).encode(),
+    ]
+    if priority is not None:
+        parts.append(b',"priority":%d' % priority)
+    if frame is not None:
+        parts.append(b',"frame":%d' % frame)
+    if release:
+        parts.append(b',"release":true')
+    parts.append(b"}")
+    return b"".join(parts)
