@@ -292,6 +292,12 @@ class ServeBridge:
         self._closing = False
         self._tasks: asyncio.TaskGroup | None = None
         self._status_at = -1.0
+        self._records_due: list[bytes] = []
+        """The records of this loop turn, encoded, and the answers due after them:
+        sent by :meth:`_flush_out` at the end of the turn (so bounded by what one
+        turn produces)."""
+        self._answers_due: list[tuple[str, str, BaseModel]] = []
+        self._flush_queued = False
         self._listening = {"records": False, "frames": False, "status": False}
         self._readings: Readings | None = None
 
@@ -519,6 +525,12 @@ class ServeBridge:
             answer(Refusal(op="submit", reason=f"the server failed: {error!r}"))
 
     def _answer_to(self, client: str, submission: str, reply: BaseModel) -> None:
+        """Answer a published submission at the end of this loop turn, after the
+        turn's records (see :meth:`_flush_out`)."""
+        self._answers_due.append((client, submission, reply))
+        self._queue_flush()
+
+    def _send_answer(self, client: str, submission: str, reply: BaseModel) -> None:
         assert isinstance(reply, Verdict | Refusal)
         payload = encode(Answer(submission=submission, reply=reply))
         remote = self.remote.get(client)
@@ -794,14 +806,39 @@ class ServeBridge:
         except zenoh.ZError as error:
             logger.debug("a publication was not sent: %s", error)
 
+    def _queue_flush(self) -> None:
+        if not self._flush_queued:
+            self._flush_queued = True
+            self._loop.call_soon(self._flush_out)
+
+    def _flush_out(self) -> None:
+        """Send what this loop turn produced: its records as one message on
+        ``P/records``, then the answers to published submissions.
+
+        The server queues a verdict's records (its own, its decision's) as it
+        answers it, so they and the answer are all due in the same turn.  One
+        message for the records, not one each, costs one send here and one
+        callback (holding the GIL) at each remote client; and sent before the
+        answer, they are the last thing a client receives for its command, so
+        nothing arrives there while it sends the next one."""
+        self._flush_queued = False
+        records, self._records_due = self._records_due, []
+        if records:
+            self._put(self._records_out, b"\n".join(records))
+        answers, self._answers_due = self._answers_due, []
+        for client, submission, reply in answers:
+            self._send_answer(client, submission, reply)
+
     async def _pump_records(self) -> None:
-        """Every verdict, decision and notice out on ``P/records``; the status after
-        each change of who is connected or in control (and at most every 0.1 s
-        after verdicts)."""
+        """Every verdict, decision and notice out on ``P/records`` (those of one
+        loop turn in one message, see :meth:`_flush_out`); the status after each
+        change of who is connected or in control (and at most every 0.1 s after
+        verdicts)."""
         record: ServerRecord
         async for record in self._records:
             if self._listening["records"]:
-                self._put(self._records_out, encode(record))
+                self._records_due.append(encode(record))
+                self._queue_flush()
             if (
                 isinstance(record, Notice) and record.event in _STATUS_EVENTS
             ) or self._loop.time() - self._status_at >= _STATUS_EVERY:

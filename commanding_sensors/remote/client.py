@@ -629,30 +629,33 @@ class RemoteServer:
     # ------------------------------------------------------------------ what arrives
 
     def _on_record(self) -> Callable[[zenoh.Sample], None]:
-        """The records subscriber's callback (on a Zenoh thread).
+        """The records subscriber's callback (on a Zenoh thread).  A message holds
+        the records of one turn of the server's loop, one per line.
 
         Every command brings two records (its verdict, its decision).  With no
         subscription here, nobody reads the verdicts, and the decisions are only
         kept for ``history``: the callback then drops the one and files the other
         undecoded, with no pydantic and no hop into the loop, so that it holds
-        the GIL for a moment only while the loop is sending the next command.
-        Anything else (notices, or every record for a subscription) is decoded
-        here and handled on the loop."""
-        queued = to_loop(self._loop, self._record)
+        the GIL for a moment only.  Anything else (notices, or every record for a
+        subscription) is decoded here and handled on the loop."""
+        queued = to_loop(self._loop, self._records_arrived)
         subscriptions, undecoded = self._subscriptions, self._undecoded
 
         def received(sample: zenoh.Sample) -> None:
-            payload = sample.payload.to_bytes()
-            if not subscriptions:
-                if payload.startswith(b'{"kind":"verdict"'):
-                    return
-                if payload.startswith(b'{"kind":"decision"'):
-                    undecoded.append(payload)
-                    return
-            try:
-                queued(decode_record(payload))
-            except WireError as error:
-                logger.debug("%s", error)
+            records: list[ServerRecord] = []
+            for line in sample.payload.to_bytes().split(b"\n"):
+                if not subscriptions:
+                    if line.startswith(b'{"kind":"verdict"'):
+                        continue
+                    if line.startswith(b'{"kind":"decision"'):
+                        undecoded.append(line)
+                        continue
+                try:
+                    records.append(decode_record(line))
+                except WireError as error:
+                    logger.debug("%s", error)
+            if records:
+                queued(records)
 
         return received
 
@@ -667,6 +670,10 @@ class RemoteServer:
                 continue
             if isinstance(decision, Decision):
                 self._history.append(decision)
+
+    def _records_arrived(self, records: list[ServerRecord]) -> None:
+        for record in records:
+            self._record(record)
 
     def _record(self, record: ServerRecord) -> None:
         if isinstance(record, Decision):

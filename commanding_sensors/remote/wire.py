@@ -14,7 +14,8 @@ Keys, under a prefix (default ``commanding_sensors/<robot name>``):
 ``P/submit``        a :class:`Submit` published (the fast way: no query to set up)
 ``P/answers/NAME``  the :class:`Answer` to each submission published by client NAME
 ``P/frames``        each sensor frame the server's hub publishes (:class:`FrameMessage`)
-``P/records``       each verdict, decision and notice (:data:`ServerRecord`)
+``P/records``       each verdict, decision and notice (:data:`ServerRecord`), those of
+                    one turn of the server's loop in one message, one per line
 ``P/status``        who has control, the robot's state, every client (:class:`Status`)
 ``P/reacted``       a remote reactor that had no command for a frame (:class:`Reacted`)
 ``P/server``        the server's liveliness token
