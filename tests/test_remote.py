@@ -15,7 +15,10 @@ import pytest
 import zenoh
 
 from commanding_sensors import Command, Outcome, SensorHub, Server
-from commanding_sensors.clients import Navigator
+from commanding_sensors.clients import CollisionAvoidance, Navigator
+from commanding_sensors.commands import CommandName
+from commanding_sensors.description import load_description
+from commanding_sensors.frames import Frame
 from commanding_sensors.remote import (
     SESSION_EXIT,
     RemoteHub,
@@ -301,6 +304,53 @@ async def test_remote_reactors_run_unchanged_on_the_published_frames() -> None:
                     break
         assert remote_hub.frames > 0 and attached.client.connected
         assert robot.true_pose.x >= world.start.x
+
+
+class CliffWatcher:
+    """A remote reactor that only notes the cliff readings of the frames it gets."""
+
+    name, priority = "cliff watcher", 10
+
+    def __init__(self) -> None:
+        self.seen: list[tuple[bool, ...] | None] = []
+
+    def react(self, frame: Frame) -> Command | None:
+        self.seen.append(frame.cliffs.seen if frame.cliffs is not None else None)
+        return None
+
+
+async def test_a_remote_collision_avoidance_sees_the_cliffs_and_backs_away() -> None:
+    create2 = load_description("create2")
+    landing = {
+        "name": "landing",
+        "start": {"x": 1.0, "y": 1.5},
+        "rooms": [{"min": [0.0, 0.0], "max": [6.0, 3.0]}],
+        "cliffs": [{"min": [3.0, 0.0], "max": [4.0, 3.0], "label": "stairs down"}],
+    }
+    endpoint = free_endpoint()
+    async with (
+        SimulatedRobot(World.from_dict(landing), realtime=True, description=create2) as robot,
+        Server(robot) as server,
+        SensorHub(server) as hub,
+        ServeBridge(server, hub=hub, settings=ZenohSettings(listen=(endpoint,))),
+        RemoteServer(settings=ZenohSettings(connect=(endpoint,))) as remote,
+        RemoteHub(remote) as remote_hub,
+    ):
+        robot.place(3.0 - 0.15, 1.5, 0.0)  # facing the stairs at their edge
+        records = remote.subscribe()
+        watcher = CliffWatcher()
+        await remote_hub.attach(watcher)
+        await remote_hub.attach(CollisionAvoidance(description=create2))
+        async with asyncio.timeout(WAIT):
+            async for record in records:
+                if (
+                    record.kind == "verdict"
+                    and record.client == "Collision Avoidance"
+                    and record.command.name is not CommandName.RESET  # (its first)
+                ):
+                    assert record.command.name is CommandName.GO_BKWD  # away from the edge
+                    break
+        assert (False, True, True, False) in watcher.seen  # the front two see the drop
 
 
 async def test_the_watch_view_shows_who_has_control_and_the_decisions() -> None:

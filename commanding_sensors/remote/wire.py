@@ -39,7 +39,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, 
 from ..commands import Command, CommandField, Priority, Verdict
 from ..errors import CommandingSensorsError, explain
 from ..frames import Frame
-from ..robot import BumperState, InfraredScan, RobotState, SonarScan
+from ..robot import BumperState, CliffState, InfraredScan, RobotState, SonarScan
 from ..server import Control, Decision, Notice, ServerRecord
 
 __all__ = [
@@ -414,7 +414,9 @@ Reply = Annotated[
 
 
 class FrameMessage(BaseModel):
-    """A :class:`~commanding_sensors.frames.Frame` on the wire."""
+    """A :class:`~commanding_sensors.frames.Frame` on the wire (``cliffs``: ``None``
+    for a robot without cliff sensors, as in the frame, and for a server that does
+    not send them)."""
 
     model_config = _WIRE
     kind: Literal["frame"] = "frame"
@@ -425,6 +427,7 @@ class FrameMessage(BaseModel):
     bumpers: BumperState | None
     state: RobotState | None
     errors: dict[str, str] = {}
+    cliffs: CliffState | None = None
 
     @classmethod
     def of(cls, frame: Frame) -> FrameMessage:
@@ -436,11 +439,19 @@ class FrameMessage(BaseModel):
             bumpers=frame.bumpers,
             state=frame.state,
             errors=frame.errors,
+            cliffs=frame.cliffs,
         )
 
     def frame(self) -> Frame:
         return Frame(
-            self.seq, self.time, self.sonar, self.infrared, self.bumpers, self.state, self.errors
+            self.seq,
+            self.time,
+            self.sonar,
+            self.infrared,
+            self.bumpers,
+            self.state,
+            self.errors,
+            self.cliffs,
         )
 
 
