@@ -8,6 +8,12 @@
   process stamps each submission with ``time.perf_counter`` and the robot stamps
   each execute with it (the same monotonic clock in both processes on Linux);
   targets: remote p50 < 300 µs, p99 < 2 ms.
+- ``zenoh_floor_us``: the same path with nothing of ours on it, in the same run:
+  the remote process puts 100 bytes (on the bridge's own link, published as a
+  submission is), a subscriber of the server's session carries each into the
+  event loop with ``call_soon_threadsafe``, where it is stamped (p50, p99, µs).
+  ``remote_us`` minus this is what the library adds: encoding and validating,
+  the bridge, arbitration, the execute.
 - ``exit_trigger_to_stop_us``: from a remote ``emergency_exit(...).trigger()`` to
   the robot's ``stop`` at the server (p50, p99, µs).
 - ``commands_per_s_10_remote``: verdicts per second for 10 remote clients in 10
@@ -32,6 +38,8 @@ import sys
 import time
 from pathlib import Path
 
+import zenoh
+
 from benchmarks.common import emit, percentile
 from commanding_sensors import Command, Server
 from commanding_sensors.remote import ServeBridge, ZenohSettings
@@ -47,17 +55,43 @@ EXITS = 200
 LEASE = 1.0
 
 # The remote side: "latency N" (N submits one at a time, their stamps printed),
-# "exit N" (N triggers of an emergency exit, each released, their stamps printed),
+# "floor N" (N bare Zenoh puts, each after the server's echo of the last, their
+# stamps printed), "exit N" (N triggers of an emergency exit, each released, their stamps printed),
 # "load SECONDS START" (submits until SECONDS after the wall time START, the
 # count printed) or "idle" (waits to be killed or frozen).
 PEER = r"""
 import asyncio, json, sys, time
+import zenoh
 from commanding_sensors import Command
 from commanding_sensors.remote import RemoteServer, ZenohSettings
+
+FLOOR = "commanding_sensors/sim/floor"
 
 async def main(endpoint, name, mode, *rest):
     settings = ZenohSettings(connect=(endpoint,), lease=float(rest[-1]))
     async with RemoteServer(settings=settings, timeout=5) as remote:
+        if mode == "floor":
+            loop, echoed = asyncio.get_running_loop(), asyncio.Event()
+            ping = remote.session.declare_publisher(
+                FLOOR + "/ping", congestion_control=zenoh.CongestionControl.DROP, express=True
+            )
+            pong = remote.session.declare_subscriber(
+                FLOOR + "/pong",
+                zenoh.handlers.Callback(
+                    lambda _: loop.call_soon_threadsafe(echoed.set), indirect=False
+                ),
+            )
+            await asyncio.sleep(0.5)  # the server's subscriber known here
+            stamps, payload = [], bytes(100)
+            for _ in range(int(rest[0])):
+                echoed.clear()
+                stamps.append(time.perf_counter())
+                ping.put(payload)
+                await asyncio.wait_for(echoed.wait(), 5)
+            pong.undeclare()
+            ping.undeclare()
+            print(json.dumps(stamps), flush=True)
+            return
         client = await remote.connect(name, priority=5)
         command = Command.go_forward(0.2)
         if mode == "latency":
@@ -86,6 +120,7 @@ async def main(endpoint, name, mode, *rest):
 
 asyncio.run(main(*sys.argv[1:]))
 """
+FLOOR = "commanding_sensors/sim/floor"  # (the same in PEER)
 
 
 def free_endpoint() -> str:
@@ -99,6 +134,34 @@ async def peer(endpoint: str, name: str, *args: str) -> asyncio.subprocess.Proce
         sys.executable, "-c", PEER, endpoint, name, *args, str(LEASE),
         stdout=subprocess.PIPE, cwd=ROOT,
     )  # fmt: skip
+
+
+async def zenoh_floor(bridge: ServeBridge, endpoint: str) -> list[float]:
+    """Bare Zenoh puts from a remote process into the server's event loop, one
+    at a time (see ``zenoh_floor_us`` in the module's docstring)."""
+    loop = asyncio.get_running_loop()
+    arrived: list[float] = []
+    pong = bridge.session.declare_publisher(
+        FLOOR + "/pong", congestion_control=zenoh.CongestionControl.DROP, express=True
+    )
+
+    def on_loop() -> None:
+        arrived.append(time.perf_counter())
+        pong.put(b"")
+
+    def received(_: zenoh.Sample) -> None:
+        loop.call_soon_threadsafe(on_loop)
+
+    ping = bridge.session.declare_subscriber(
+        FLOOR + "/ping", zenoh.handlers.Callback(received, indirect=False)
+    )
+    try:
+        process = await peer(endpoint, "floor", "floor", str(SUBMITS))
+        out, _ = await process.communicate()
+    finally:
+        ping.undeclare()
+        pong.undeclare()
+    return [e - s for s, e in zip(json.loads(out), arrived, strict=True)]
 
 
 def us(values: list[float]) -> dict[str, float]:
@@ -125,6 +188,7 @@ async def main() -> dict[str, object]:
         out, _ = await process.communicate()
         stamps = json.loads(out)
         remote_latency = [e - s for s, e in zip(stamps, executed, strict=True)]
+        floor_latency = await zenoh_floor(bridge, endpoint)
         # remote emergency exits
         stopped: list[float] = []
         robot.on_stop = lambda: stopped.append(time.perf_counter())
@@ -171,6 +235,7 @@ async def main() -> dict[str, object]:
         "submits": SUBMITS,
         "local_us": us(local_latency),
         "remote_us": us(remote_latency),
+        "zenoh_floor_us": us(floor_latency),
         "exit_trigger_to_stop_us": us(exit_latency),
         "commands_per_s_10_remote": sum(counts) / LOAD_SECONDS,
         "disconnect_after_kill_ms": statistics.median(after["kill"]) * 1e3,
