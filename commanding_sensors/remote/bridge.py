@@ -818,9 +818,9 @@ class ServeBridge:
         The server queues a verdict's records (its own, its decision's) as it
         answers it, so they and the answer are all due in the same turn.  One
         message for the records, not one each, costs one send here and one
-        callback (holding the GIL) at each remote client; and sent before the
-        answer, they are the last thing a client receives for its command, so
-        nothing arrives there while it sends the next one."""
+        callback (holding the GIL) at each remote client; and with the answer
+        sent last, nothing more for its command reaches the client while it is
+        sending its next one."""
         self._flush_queued = False
         records, self._records_due = self._records_due, []
         if records:
