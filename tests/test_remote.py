@@ -15,7 +15,10 @@ import pytest
 import zenoh
 
 from commanding_sensors import Command, Outcome, SensorHub, Server
-from commanding_sensors.clients import Navigator
+from commanding_sensors.clients import CollisionAvoidance, Navigator
+from commanding_sensors.commands import CommandName
+from commanding_sensors.description import load_description
+from commanding_sensors.frames import Frame
 from commanding_sensors.remote import (
     SESSION_EXIT,
     RemoteHub,
@@ -25,7 +28,15 @@ from commanding_sensors.remote import (
     ZenohSettings,
 )
 from commanding_sensors.remote.watch import render, watch
-from commanding_sensors.remote.wire import Keys, Submit, decode_reply, encode
+from commanding_sensors.remote.wire import (
+    Keys,
+    Submit,
+    WireError,
+    decode,
+    decode_reply,
+    encode,
+    encode_submit,
+)
 from commanding_sensors.server import Notice, ServerConfig
 from commanding_sensors.sim import SimulatedRobot, World
 from commanding_sensors.testing import RecordingRobot
@@ -103,6 +114,39 @@ async def test_a_remote_submit_gets_the_same_verdict_as_a_local_one() -> None:
         assert bridge.remote.keys() == {"teleop"}
         await until(lambda: remote.control is not None, "the status")
         assert remote.control is not None and remote.control.client == "teleop"
+
+
+@pytest.mark.parametrize(
+    ("priority", "frame", "release"), [(None, None, False), (1, 7, True), (10, 0, False)]
+)
+def test_the_quick_submit_encoding_is_the_submit_the_server_validates(
+    priority: int | None, frame: int | None, release: bool
+) -> None:
+    for command in (Command.go_forward(0.2), Command.velocity(-0.1, 0.5, ttl=2.0), Command.stop()):
+        payload = encode_submit('na"me', "ab-1", command, priority, frame, release)
+        expected = Submit(
+            client='na"me', submission="ab-1", command=command, priority=priority,
+            frame=frame, release=release,
+        )  # fmt: skip
+        assert decode(Submit, payload, "submit") == expected
+
+
+async def test_remote_history_and_subscriptions_see_every_record_in_order() -> None:
+    robot = RecordingRobot()
+    async with served(robot) as (server, _, remote):
+        teleop = await remote.connect("teleop")
+        for speed in (0.1, 0.2):  # no subscription: decisions kept undecoded
+            await teleop.submit(Command.go_forward(speed))
+        stream = remote.subscribe()
+        await until(lambda: len(remote.history) == 2, "the first decisions")
+        await teleop.submit(Command.go_forward(0.3))
+        await until(lambda: len(remote.history) == 3, "the third decision")
+        assert [d.id for d in remote.history] == [d.id for d in server.history]
+        seen = [await anext(stream), await anext(stream)]
+        assert [r.kind for r in seen] == ["verdict", "decision"]
+        with pytest.raises(WireError, match=r"priority: .* got 11"):
+            teleop.submit_nowait(Command.stop(), priority=11)
+        stream.close()
 
 
 async def test_a_remote_client_contests_priority_with_a_local_one() -> None:
@@ -260,6 +304,53 @@ async def test_remote_reactors_run_unchanged_on_the_published_frames() -> None:
                     break
         assert remote_hub.frames > 0 and attached.client.connected
         assert robot.true_pose.x >= world.start.x
+
+
+class CliffWatcher:
+    """A remote reactor that only notes the cliff readings of the frames it gets."""
+
+    name, priority = "cliff watcher", 10
+
+    def __init__(self) -> None:
+        self.seen: list[tuple[bool, ...] | None] = []
+
+    def react(self, frame: Frame) -> Command | None:
+        self.seen.append(frame.cliffs.seen if frame.cliffs is not None else None)
+        return None
+
+
+async def test_a_remote_collision_avoidance_sees_the_cliffs_and_backs_away() -> None:
+    create2 = load_description("create2")
+    landing = {
+        "name": "landing",
+        "start": {"x": 1.0, "y": 1.5},
+        "rooms": [{"min": [0.0, 0.0], "max": [6.0, 3.0]}],
+        "cliffs": [{"min": [3.0, 0.0], "max": [4.0, 3.0], "label": "stairs down"}],
+    }
+    endpoint = free_endpoint()
+    async with (
+        SimulatedRobot(World.from_dict(landing), realtime=True, description=create2) as robot,
+        Server(robot) as server,
+        SensorHub(server) as hub,
+        ServeBridge(server, hub=hub, settings=ZenohSettings(listen=(endpoint,))),
+        RemoteServer(settings=ZenohSettings(connect=(endpoint,))) as remote,
+        RemoteHub(remote) as remote_hub,
+    ):
+        robot.place(3.0 - 0.15, 1.5, 0.0)  # facing the stairs at their edge
+        records = remote.subscribe()
+        watcher = CliffWatcher()
+        await remote_hub.attach(watcher)
+        await remote_hub.attach(CollisionAvoidance(description=create2))
+        async with asyncio.timeout(WAIT):
+            async for record in records:
+                if (
+                    record.kind == "verdict"
+                    and record.client == "Collision Avoidance"
+                    and record.command.name is not CommandName.RESET  # (its first)
+                ):
+                    assert record.command.name is CommandName.GO_BKWD  # away from the edge
+                    break
+        assert (False, True, True, False) in watcher.seen  # the front two see the drop
 
 
 async def test_the_watch_view_shows_who_has_control_and_the_decisions() -> None:

@@ -14,7 +14,8 @@ Keys, under a prefix (default ``commanding_sensors/<robot name>``):
 ``P/submit``        a :class:`Submit` published (the fast way: no query to set up)
 ``P/answers/NAME``  the :class:`Answer` to each submission published by client NAME
 ``P/frames``        each sensor frame the server's hub publishes (:class:`FrameMessage`)
-``P/records``       each verdict, decision and notice (:data:`ServerRecord`)
+``P/records``       each verdict, decision and notice (:data:`ServerRecord`), those of
+                    one turn of the server's loop in one message, one per line
 ``P/status``        who has control, the robot's state, every client (:class:`Status`)
 ``P/reacted``       a remote reactor that had no command for a frame (:class:`Reacted`)
 ``P/server``        the server's liveliness token
@@ -29,15 +30,16 @@ does this).
 
 from __future__ import annotations
 
+import json
 import re
 from typing import Annotated, Literal, TypeVar
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from ..commands import CommandField, Priority, Verdict
+from ..commands import Command, CommandField, Priority, Verdict
 from ..errors import CommandingSensorsError, explain
 from ..frames import Frame
-from ..robot import BumperState, InfraredScan, RobotState, SonarScan
+from ..robot import BumperState, CliffState, InfraredScan, RobotState, SonarScan
 from ..server import Control, Decision, Notice, ServerRecord
 
 __all__ = [
@@ -75,6 +77,7 @@ __all__ = [
     "decode_reply",
     "decode_request",
     "encode",
+    "encode_submit",
 ]
 
 _FORBIDDEN_IN_A_CHUNK = re.compile(r"[/*$?#\x00-\x1f]")
@@ -411,7 +414,9 @@ Reply = Annotated[
 
 
 class FrameMessage(BaseModel):
-    """A :class:`~commanding_sensors.frames.Frame` on the wire."""
+    """A :class:`~commanding_sensors.frames.Frame` on the wire (``cliffs``: ``None``
+    for a robot without cliff sensors, as in the frame, and for a server that does
+    not send them)."""
 
     model_config = _WIRE
     kind: Literal["frame"] = "frame"
@@ -422,6 +427,7 @@ class FrameMessage(BaseModel):
     bumpers: BumperState | None
     state: RobotState | None
     errors: dict[str, str] = {}
+    cliffs: CliffState | None = None
 
     @classmethod
     def of(cls, frame: Frame) -> FrameMessage:
@@ -433,11 +439,19 @@ class FrameMessage(BaseModel):
             bumpers=frame.bumpers,
             state=frame.state,
             errors=frame.errors,
+            cliffs=frame.cliffs,
         )
 
     def frame(self) -> Frame:
         return Frame(
-            self.seq, self.time, self.sonar, self.infrared, self.bumpers, self.state, self.errors
+            self.seq,
+            self.time,
+            self.sonar,
+            self.infrared,
+            self.bumpers,
+            self.state,
+            self.errors,
+            self.cliffs,
         )
 
 
@@ -485,3 +499,34 @@ def decode_record(payload: bytes | None) -> ServerRecord:
 
 def encode(message: BaseModel) -> bytes:
     return message.model_dump_json().encode()
+
+
+def encode_submit(
+    client: str,
+    submission: str,
+    command: Command,
+    priority: int | None = None,
+    frame: int | None = None,
+    release: bool = False,
+) -> bytes:
+    """The JSON of ``Submit(client=..., ...)`` with what is at its default left
+    out, without building the model: a client's hot path.  The values must be
+    valid already (the client's name was checked at connect, ``command`` is a
+    :class:`~commanding_sensors.commands.Command`); the server validates the
+    payload as a :class:`Submit` all the same."""
+    parts = [
+        b'{"op":"submit","client":',
+        json.dumps(client).encode(),
+        b',"submission":',
+        json.dumps(submission).encode(),
+        b',"command":',
+        command.model_dump_json(exclude_none=True).encode(),
+    ]
+    if priority is not None:
+        parts.append(b',"priority":%d' % priority)
+    if frame is not None:
+        parts.append(b',"frame":%d' % frame)
+    if release:
+        parts.append(b',"release":true')
+    parts.append(b"}")
+    return b"".join(parts)
