@@ -18,7 +18,23 @@ side with more room (the larger of the LS-LEFT and LS-RIGHT ranges); when the tw
 differ by less than ``either_margin`` keep the turn chosen last, so a robot facing
 a wall keeps turning one way instead of dithering; at first, the table's
 ``either`` (TURN-LEFT by default).  :meth:`DecisionTable.decide` alone applies
-``prefer`` if given, else ``either``.
+``prefer`` if given, else ``either``.  When neither side sees anything (a ring of
+short-range sensors, the Create 2's light bumpers, whose side sensors reach 0.2
+m), the sides have no room to compare: then the two halves of the way ahead are
+compared the same way (:class:`FrontHalves`: the nearest reading of LS-FRWD's
+sensors looking left of straight ahead against those looking right), so the
+robot turns away from what it saw, not into it (a wall's end seen by a front
+right sensor, the last turn right).
+
+**What the infrared saw ahead** (a robot whose LS-FRWD has no sonar: the Create
+2): narrow beams with gaps between them leave a wall's end unseen while the robot
+drives straight at it (the simulated light bumpers are one ray each; between the
+centre and front ones a band of the body's width is in no beam's sweep), and
+it reaches the bumper.  It was seen, though, a moment before, by a side sensor
+or while the robot turned.  So :class:`SeenAhead` keeps the points the infrared
+saw in the last ``memory`` seconds, in the odometry frame, and one that lies in
+the body's path ahead within the infrared's reach makes LS-FRWD read close (at
+the range the infrared would give) and counts for the halves of the way ahead.
 
 Besides Table 1, each a pure function a test can call: :func:`either_turn` (the
 TURN-L/R rule), :func:`shift_return` (a *shift*: a close side with the way ahead
@@ -61,15 +77,18 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal, NamedTuple
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from ..body import to_world
 from ..commands import Command, CommandName
-from ..description import RobotDescription, Sector, SensorKind
+from ..description import RobotDescription, Sector, SensorKind, load_description
 from ..frames import Behaviour, Frame
 from ..robot import BumperState, Motion
 from ..sensors import (
@@ -89,7 +108,9 @@ __all__ = [
     "CliffSectors",
     "CollisionAvoidance",
     "DecisionTable",
+    "FrontHalves",
     "Row",
+    "SeenAhead",
     "centring_turn",
     "cliff_response",
     "cliffs_as_obstacles",
@@ -278,6 +299,9 @@ class AvoidanceConfig(BaseModel):
     Near a cross wall the side sonars see it at a slant, and two shifts with a
     table turn between them add up to a heading that aims the robot at a
     doorway's post (experiment 1, seed 12: 40 degrees)."""
+    memory: Annotated[float, Field(ge=0)] = 3.0
+    """s the points the infrared saw are kept (:class:`SeenAhead`), for a robot
+    whose LS-FRWD has no sonar; 0: not kept"""
     reset_first: bool = True
 
 
@@ -339,6 +363,99 @@ class CliffSectors(NamedTuple):
         )
         rightward = frozenset(i for i, s in enumerate(description.cliffs) if s.y < 0)
         return cls(left, right, frwd, bkwd, rightward)
+
+
+class FrontHalves(NamedTuple):
+    """LS-FRWD's sensors (by index) that look to the left of straight ahead and
+    those that look to the right (one looking straight ahead is in both): sonars,
+    or the infrared for a group without sonars."""
+
+    left: tuple[int, ...]
+    right: tuple[int, ...]
+    sonar: bool
+    """the indices are sonars (else infrared sensors)"""
+
+    @classmethod
+    def of(cls, sensors: ReactionSensors, description: RobotDescription) -> FrontHalves:
+        group = sensors.config.frwd
+        sonar = bool(group.sonars)
+        kind = description.sonars if sonar else description.infrared
+        indices = group.sonars if sonar else group.infrared
+        bearings = [
+            (i, math.remainder(kind[i].bearing_deg, 360.0)) for i in indices if i < len(kind)
+        ]
+        left = tuple(i for i, b in bearings if b >= 0)
+        right = tuple(i for i, b in bearings if b <= 0)
+        return cls(left, right, sonar)
+
+    def room(self, frame: Frame) -> tuple[float, float]:
+        """The nearest reading on the left half and on the right half (``inf``:
+        nothing seen there, or no scan; invalid readings are skipped)."""
+        scan = frame.sonar if self.sonar else frame.infrared
+        if scan is None or not scan.ranges:
+            return math.inf, math.inf
+        ranges = scan.ranges
+
+        def nearest(indices: tuple[int, ...]) -> float:
+            valid = [ranges[i] for i in indices if i < len(ranges) and ranges[i] >= 0]
+            return min(valid, default=math.inf)  # nan fails >= 0: skipped
+
+        return nearest(self.left), nearest(self.right)
+
+
+class SeenAhead:
+    """The points the infrared sensors saw in the last ``memory`` seconds (in the
+    odometry frame, at most ``frames`` frames of them), and which of them lie in
+    the body's path ahead: within ``radius`` of the line the centre moves along,
+    at most ``reach`` ahead of the body's front edge (a round body's)."""
+
+    def __init__(
+        self, description: RobotDescription, memory: float, reach: float, frames: int = 256
+    ) -> None:
+        irs = description.infrared
+        self.memory = memory
+        self.reach = reach
+        self.radius = description.radius
+        self._origins = np.array([(s.x, s.y) for s in irs], dtype=np.float64).reshape(-1, 2)
+        bearings = np.array([s.bearing for s in irs], dtype=np.float64)
+        self._directions = np.stack([np.cos(bearings), np.sin(bearings)], axis=-1)
+        self._seen: deque[tuple[float, np.ndarray]] = deque(maxlen=frames)
+
+    def clear(self) -> None:
+        self._seen.clear()
+
+    def note(self, frame: Frame) -> None:
+        """Keep what ``frame``'s infrared saw (nothing without a scan and a state)."""
+        scan, state = frame.infrared, frame.state
+        if scan is None or state is None or len(scan.ranges) != len(self._origins):
+            return
+        ranges = np.asarray(scan.ranges, dtype=np.float64)
+        hit = np.isfinite(ranges) & (ranges >= 0)
+        if hit.any():
+            local = self._origins[hit] + ranges[hit, None] * self._directions[hit]
+            self._seen.append((frame.time, to_world(state.pose, local)))
+        while self._seen and frame.time - self._seen[0][0] > self.memory:
+            self._seen.popleft()
+
+    def ahead(self, frame: Frame) -> tuple[float, float]:
+        """How far the nearest point kept lies ahead of the front edge on the left
+        half of the path and on the right half (``inf``: none within ``reach``)."""
+        state = frame.state
+        if state is None or not self._seen:
+            return math.inf, math.inf
+        x0, y0, heading = state.pose
+        points = np.concatenate([p for _, p in self._seen]) - (x0, y0)
+        local = to_world((0.0, 0.0, -heading), points)
+        x, y = local[:, 0], local[:, 1]
+        inside = (x > 0) & (np.abs(y) < self.radius)
+        gap = x[inside] - np.sqrt(self.radius**2 - y[inside] ** 2)
+        near = gap <= self.reach
+        gap, side = gap[near], y[inside][near]
+        left, right = gap[side >= 0], gap[side <= 0]
+        return (
+            float(left.min()) if left.size else math.inf,
+            float(right.min()) if right.size else math.inf,
+        )
 
 
 CLIFF_DISTANCE = Distance("c", 1.0, 0.0, 0.0)
@@ -469,8 +586,19 @@ class CollisionAvoidance(Behaviour):
             else ReactionSensors(sensors, description)
         )
         self.halves = BumperHalves.of(description) if description else _LABMATE_HALVES
-        self.cliff_sectors = CliffSectors.of(description) if description else CliffSectors()
+        self.front = FrontHalves.of(self.sensors, description or load_description("labmate"))
         self.config = config or AvoidanceConfig()
+        sensors_config = self.sensors.config
+        self.seen_ahead = (
+            SeenAhead(description, self.config.memory, sensors_config.infrared_reach)
+            if description is not None
+            and description.infrared
+            and not self.front.sonar
+            and self.config.memory > 0
+            else None
+        )
+        """what the infrared saw, for a robot without front sonar (else ``None``)"""
+        self.cliff_sectors = CliffSectors.of(description) if description else CliffSectors()
         self.name = name
         self.priority = priority
         self.fired = 0
@@ -489,10 +617,16 @@ class CollisionAvoidance(Behaviour):
         self._contact: CommandName | None = None  # the turn away from the last contact
         self._backing = False  # backing off a wall met square on (see _back_off)
         self._centred_at = -math.inf
+        self._front_room = (math.inf, math.inf)
+        if self.seen_ahead is not None:
+            self.seen_ahead.clear()
 
     def prefer(self, distances: Distances) -> CommandName:
         """The TURN-L/R rule (see the module's docstring)."""
-        turn = either_turn(distances.left.range, distances.right.range, self.config.either_margin)
+        left, right, margin = distances.left.range, distances.right.range, self.config.either_margin
+        turn = either_turn(left, right, margin)
+        if turn is None and left == right == math.inf:  # the sides see nothing: the front
+            turn = either_turn(*self._front_room, margin)
         if turn is not None:
             self._last_turn = turn
         return self._last_turn or CommandName(self.table.either)
@@ -507,6 +641,9 @@ class CollisionAvoidance(Behaviour):
             self.distances = None
             return Command.stop()  # blind: stand still
         motion = frame.motion
+        self._front_room = self.front.room(frame)
+        if self.seen_ahead is not None:
+            distances = self._with_seen_ahead(distances, frame)
         cliff_clear = True
         if frame.cliffs is not None:
             distances = cliffs_as_obstacles(distances, frame.cliffs.seen, self.cliff_sectors)
@@ -539,6 +676,20 @@ class CollisionAvoidance(Behaviour):
             if centring is not None:
                 return centring
         return self._table_1(distances, motion, blocked, frame.time)
+
+    def _with_seen_ahead(self, distances: Distances, frame: Frame) -> Distances:
+        """``distances`` with LS-FRWD close if a point the infrared saw lies in the
+        path within reach (see :class:`SeenAhead`); the halves of the way ahead
+        count it too."""
+        assert self.seen_ahead is not None
+        self.seen_ahead.note(frame)
+        left, right = self.seen_ahead.ahead(frame)
+        self._front_room = (min(left, self._front_room[0]), min(right, self._front_room[1]))
+        nearest = min(left, right) + self.sensors.config.infrared_offset
+        frwd = distances.frwd
+        if nearest >= frwd.range or nearest > self.sensors.config.frwd.close:
+            return distances
+        return replace(distances, frwd=Distance("c", 1.0, nearest, 0.0))
 
     def _contact_recovery(
         self, bumpers: BumperState | None, motion: Motion | None, cliff_clear: bool = True
