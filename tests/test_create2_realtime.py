@@ -44,13 +44,13 @@ def test_experiment1_over_the_create2_emulator() -> None:
 
 
 def test_experiment2_over_the_create2_emulator() -> None:
-    """The goal reached.  In real time the OI's latency adds to the sensing cycle's,
-    and on a loaded machine (the emulator's 15 ms samples late) the robot sometimes
-    (1 run in 6 here) touches the wall's end once with its bumper before it gets
-    round: the bumper exit stops it, the recovery backs it away, and it goes on.
-    More than one contact, or any other failure, fails the test."""
+    """The goal reached with no bumper contact.  In real time the runs differ from
+    one another (the OI's latency and the machine's load move the robot's path),
+    and some pass a wall's end closer than any seed in virtual time; collision
+    avoidance keeps what the light bumpers saw, so an end between their beams
+    still blocks the way ahead (see docs/create2.md)."""
     with emulator("experiment2") as path:
         result = run_sync(EXPERIMENT2, seed=1, robot=f"create2:{path}")
     assert result.trace.end is not None and result.trace.end.reason == "finished"
-    assert result.collisions <= 1
-    assert set(result.failures) <= {"1 collisions"}, result.failures
+    assert result.collisions == 0
+    assert result.success, result.failures
