@@ -28,7 +28,7 @@ from commanding_sensors.tooling.runner import (
     run_sync,
 )
 from commanding_sensors.tooling.trace import read_trace
-from examples import campaign, experiment1, experiment2, supervisor
+from examples import campaign, experiment1, experiment2, experiment3, supervisor
 from examples.experiment1 import EXPERIMENT
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -98,6 +98,19 @@ def test_a_world_without_what_the_experiment_needs_is_refused(
         ["--world", hallway], capsys, lambda argv: experiment2.main(experiment2.EXPERIMENT, argv)
     )
     assert "needs a [goal]" in line
+
+
+def test_a_robot_without_what_a_client_reads_is_refused(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The door finder reads side sonars; the Create 2 has none: refused before the
+    run, in one line that names the robot, not a client crashing mid-run."""
+    monkeypatch.chdir(tmp_path)
+    line = _refused(
+        ["--model", "create2"], capsys, lambda argv: experiment3.main(experiment3.EXPERIMENT, argv)
+    )
+    assert "door finder" in line and "'create2' has no sonar" in line
+    assert not (tmp_path / "out").exists()
 
 
 def test_output_paths_are_resolved_and_checked(tmp_path: Path) -> None:
@@ -302,7 +315,6 @@ def test_the_examples_run_from_any_folder(tmp_path: Path) -> None:
     )
     assert done.returncode == 1, done.stderr  # 5 s: not through a door yet
     assert (tmp_path / "out" / "experiment3-seed1.jsonl").is_file()
-
 
 
 def test_replay_overlays_two_runs(

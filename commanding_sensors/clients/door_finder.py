@@ -42,7 +42,13 @@ from typing import Annotated
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..commands import Command
-from ..description import RobotDescription, Sector, SensorKind, load_description
+from ..description import (
+    DescriptionError,
+    RobotDescription,
+    Sector,
+    SensorKind,
+    load_description,
+)
 from ..frames import Behaviour, Frame, Status
 from ..robot import Motion, Pose, RobotState, SonarScan
 
@@ -142,6 +148,13 @@ class GapDetector:
         robot = description or load_description("labmate")
         left = robot.sector(SensorKind.SONAR, Sector.LEFT)
         right = robot.sector(SensorKind.SONAR, Sector.RIGHT)
+        for side, sonars in (("left", left), ("right", right)):
+            if not sonars:
+                raise DescriptionError(
+                    f"the door finder reads the side sonars, and robot description "
+                    f"{robot.name!r} has no sonar on its {side} side (sonars: "
+                    f"{len(robot.sonars)})"
+                )
         self._sides = ((1, left), (-1, right))
         self._perpendicular = {
             1: _perpendicular(robot, left, 1),

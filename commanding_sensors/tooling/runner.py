@@ -609,6 +609,9 @@ async def run(
             )
         return result
 
+    # Built before anything starts: a client that cannot read this robot says so
+    # (DescriptionError) while there is nothing to stop yet.
+    reactors = [*experiment_clients(experiment, world, description)]
     try:
         async with contextlib.AsyncExitStack() as stack:
             if kind == "sim":
@@ -622,7 +625,6 @@ async def run(
             server = await stack.enter_async_context(Server(tracing, seed=seed))
             tasks.create_task(_collect(server.subscribe(), records), name="trace-collector")
             hub = await stack.enter_async_context(SensorHub(server))
-            reactors = [*experiment_clients(experiment, world, description)]
             chosen: list[tuple[Reactor, int | None]] = [(r, None) for r in reactors]
             for reactor, priority in [*chosen, *extra]:
                 client = hub.attach(reactor, priority=priority).client
@@ -896,6 +898,7 @@ def sigterm_as_interrupt() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+
     def interrupt(signum: int, frame: object) -> None:
         signal.raise_signal(signal.SIGINT)
 
@@ -1006,11 +1009,12 @@ def main(experiment: Experiment, argv: Sequence[str] | None = None) -> int:
         model = default_model(robot) if args.model is None else args.model
         description = load_description(model)
         world = load_world(args.world) if args.world is not None else None
-        if world is not None:
-            try:  # the experiment's clients may need something of the world (a goal)
-                experiment_clients(experiment, world, description)
-            except ValueError as error:
-                raise RunFileError(str(error)) from None
+        try:  # the clients may need something of the world (a goal) or the robot (sonars)
+            experiment_clients(experiment, world or load_world(experiment.world), description)
+        except DescriptionError:
+            raise
+        except ValueError as error:
+            raise RunFileError(str(error)) from None
         extra = [client_from_words(words, world, description) for words in args.client]
         inputs = [experiment.world, *([args.world] if args.world else [])]
         trace_path, plot_path = plan_outputs(
