@@ -68,8 +68,6 @@ __all__ = [
 
 CLOSE = "c"
 FAR = "f"
-_INFRARED_BAND = (0.6, 0.8)
-"""close and far, as fractions of the infrared's reach, for a quarter without sonar"""
 _NEIGHBOUR_DEG = 30.0
 """degrees beyond a quarter's edges within which a sonar is a neighbour of it"""
 
@@ -298,15 +296,13 @@ class ReactionConfig(BaseModel):
             sector = _SECTORS[name]
             shift = shifts[name]
             infrared = description.sector(SensorKind.INFRARED, sector)
-            close, far = group.close + shift, group.far + shift
-            if not math.isfinite(shift):  # no sonar there: within the infrared's reach
-                reach = max((description.infrared[i].max_range for i in infrared), default=1.0)
-                close, far = (default.infrared_offset + k * reach for k in _INFRARED_BAND)
             groups[name] = {
                 "sonars": description.sector(SensorKind.SONAR, sector),
                 "infrared": infrared,
-                "close": close,
-                "far": far,
+                # A quarter without sonar keeps the LABMATE's thresholds, beyond a
+                # short infrared's reach: whatever it sees there reads close.
+                "close": group.close + shift,
+                "far": group.far + shift,
                 "fallback_sonars": () if infrared else _neighbours(description, sector),
             }
         sonars, irs = description.sonars, description.infrared
