@@ -103,7 +103,12 @@ class ServerConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
 
     history_size: int = Field(1000, ge=1, description="decisions kept in server.history")
-    settle_turns: int = Field(1, ge=0, description="quiet event-loop turns before deciding")
+    settle_turns: int = Field(
+        0,
+        ge=0,
+        description="quiet event-loop turns to wait before deciding (0: decide the "
+        "commands of one turn together, in the next)",
+    )
     settle_max_turns: int = Field(
         4, ge=1, description="turns after which it decides even if submissions keep coming"
     )
@@ -694,9 +699,17 @@ class Arbitration:
             lost = f"lost to {winner.command.name} from {winner.client.id}"
             if outcome is not Outcome.ACCEPTED:
                 lost += f", which {outcome}"
-            answer, number = self._answer, decision.id
+            # _answer's work for each loser, in one loop (a flood's decisions have many)
+            append, number, lose = self.outbox.append, decision.id, Outcome.REJECTED
             for pending in rejected:
-                answer(pending, Outcome.REJECTED, now, number, winner, lost)
+                if pending.answered:
+                    raise AssertionError(f"command {pending.id} answered twice")
+                pending.answered = True
+                pending.client.rejected += 1
+                append(Answer(pending, lose, now, number, winner, lost))
+                if pending.release:
+                    self.release(pending.client, now)
+            self.verdict_counts[lose] += len(rejected)
         self._close(outcome)
 
     def abandon(self, why: str, now: float) -> None:

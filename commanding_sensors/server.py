@@ -9,15 +9,17 @@ one low-level controller.
 
 How commands that arrive together are decided together
 -------------------------------------------------------
-A submission appends to the pending list and wakes the arbiter.  Before deciding,
-the arbiter lets the event loop run on until submissions stop arriving:
+A submission appends to the pending list and wakes the arbiter, which runs in the
+next turn of the event loop: every command submitted in the same turn (clients
+woken by the same event, the same sensor reading, run in the same turn) is pending
+by then, and they are decided together.  Before deciding, the arbiter waits
+further only if asked to:
 
 1. if ``decision_window`` > 0 it first waits that many seconds;
-2. it then yields to the event loop (``asyncio.sleep(0)``) until ``settle_turns``
-   consecutive turns pass with no new submission (at most ``settle_max_turns``
-   turns in all, so a steady stream cannot put a decision off for ever).  Clients
-   woken by the same event (the same sensor reading, the same turn of the loop) run
-   in the same turn, so their commands are all pending by then;
+2. with ``settle_turns`` > 0 it yields to the event loop (``asyncio.sleep(0)``)
+   until that many consecutive turns pass with no new submission (at most
+   ``settle_max_turns`` turns in all, so a steady stream cannot put a decision off
+   for ever), for clients that take several turns to react;
 3. while any *hold* is open (:meth:`Server.hold`) it waits for the holds to be
    released (at most ``hold_timeout``), then settles again.  The sensing task holds
    the server from publishing a reading until every subscriber has reacted to it,
@@ -192,12 +194,21 @@ def _record(model: type[Trusted], values: dict[str, Any], fields_set: set[str]) 
     """The record itself: what :func:`trusted` makes once it has checked the
     fields, and what the server's hot path makes from a literal that names every
     field (``tests/test_server_safety.py`` checks those equal validated records)."""
-    record = model.__new__(model)
-    _set_attribute(record, "__dict__", values)
-    _set_attribute(record, "__pydantic_fields_set__", fields_set)
-    _set_attribute(record, "__pydantic_extra__", None)
-    _set_attribute(record, "__pydantic_private__", None)
+    record = _new(model)
+    _set_dict(record, values)
+    _set_fields_set(record, fields_set)
+    _set_extra(record, None)
+    _set_private(record, None)
     return record
+
+
+# A pydantic model's four instance slots, set through their descriptors (what
+# object.__setattr__ finds for them, without the lookup) on the hot path.
+_new = object.__new__
+_set_dict = BaseModel.__dict__["__dict__"].__set__
+_set_fields_set = BaseModel.__dict__["__pydantic_fields_set__"].__set__
+_set_extra = BaseModel.__dict__["__pydantic_extra__"].__set__
+_set_private = BaseModel.__dict__["__pydantic_private__"].__set__
 
 
 _SUBMISSION_FIELDS = set(Submission.model_fields)
@@ -216,29 +227,6 @@ def _submission(pending: Pending) -> Submission:
             "command": pending.command,
         },
         _SUBMISSION_FIELDS.copy(),
-    )
-
-
-def _verdict(answer: Answer, executed: Submission | None) -> Verdict:
-    pending, client = answer.pending, answer.pending.client
-    return _record(
-        Verdict,
-        {
-            "kind": "verdict",
-            "id": pending.id,
-            "client": client.name,
-            "client_id": client.id,
-            "priority": pending.priority,
-            "command": pending.command,
-            "outcome": answer.outcome,
-            "executed": executed,
-            "decision": answer.decision,
-            "submitted_at": pending.submitted_at,
-            "decided_at": answer.time,
-            "reason": answer.reason,
-            "clamped": pending.clamped,
-        },
-        _VERDICT_FIELDS.copy(),
     )
 
 
@@ -295,6 +283,23 @@ class _Bound:
         self.task.cancel()
 
 
+def _enter(steps: Generator[Any, Any, Any], what: str) -> tuple[bool, Any]:
+    """Run a call into the robot up to its first wait, in the caller's step
+    (nothing, not even a loop callback, comes before the robot's code runs):
+    ``(True, result)`` if it finished without waiting, else ``(False, what it
+    waits on)``.  A ``CancelledError`` of its own (nobody cancelled the task) is a
+    :class:`RobotError`."""
+    try:
+        return False, steps.send(None)  # the robot's code runs now
+    except StopIteration as done:
+        return True, done.value
+    except asyncio.CancelledError:
+        task = asyncio.current_task()
+        if task is not None and task.cancelling() == 0:
+            raise RobotError(f"robot.{what}() raised CancelledError of its own") from None
+        raise
+
+
 def _before_start() -> float:
     return 0.0
 
@@ -334,7 +339,7 @@ class Server:
         self._core = Arbitration(self.config)
         self._clients: dict[str, Client] = {}
         self._exits: dict[str, EmergencyExit] = {}
-        self._wakeup = asyncio.Event()
+        self._waiter: asyncio.Future[None] | None = None  # the arbiter's, while it waits
         self._accepted_event = asyncio.Event()
         self._holds = 0
         self._holds_released = asyncio.Event()
@@ -383,7 +388,7 @@ class Server:
         assert self._tasks is not None
         self._core.shut(self._loop.time(), "the server is stopping")
         self._flush()
-        self._wakeup.set()
+        self._wake()
         cancelled = False  # cancelled on the way out: do the rest, then say so
         try:
             if self._arbiter is not None and not self._arbiter.done():
@@ -457,19 +462,19 @@ class Server:
         armed only once it waits (:class:`_Bound`), so that an emergency stop
         reaches the robot with as little as possible before it."""
         steps = call.__await__()
-        try:
-            waiting_on = steps.send(None)  # the robot's code runs now
-        except StopIteration as done:
-            result: T = done.value  # it did not wait: no timer was ever made
-            return result
-        except asyncio.CancelledError:
-            task = asyncio.current_task()
-            if task is not None and task.cancelling() == 0:
-                raise RobotError(f"robot.{what}() raised CancelledError of its own") from None
-            raise
+        finished, value = _enter(steps, what)
+        if finished:
+            return cast(T, value)  # it did not wait: no timer was ever made
+        return cast(T, await self._rest(steps, value, limit, what))
+
+    async def _rest(
+        self, steps: Generator[Any, Any, Any], waiting_on: Any, limit: float, what: str
+    ) -> Any:
+        """The rest of a call that :func:`_enter` found waiting on ``waiting_on``,
+        under a deadline of ``limit`` seconds from now."""
         task = asyncio.current_task()
         assert task is not None
-        bound = _Bound(cast(Generator[Any, Any, Any], steps), waiting_on, task, limit)
+        bound = _Bound(steps, waiting_on, task, limit)
         try:
             result = await bound
         except asyncio.CancelledError:
@@ -503,23 +508,55 @@ class Server:
         if not core.outbox:
             return
         log = logger.isEnabledFor(logging.INFO)
+        subscriptions = self._subscriptions
         last: Pending | None = None  # the executed command of the answers, and its record
         submission: Submission | None = None
+        fields = _VERDICT_FIELDS
         for out in core.drain():
             if type(out) is Answer:
-                executed = out.executed
-                if executed is None:
-                    self._deliver(out, None, log)
-                else:
-                    if executed is not last:
-                        last, submission = executed, _submission(executed)
-                    self._deliver(out, submission, log)
+                # The verdict, built from a literal that names every field (see
+                # trusted): the one pydantic record each command costs.
+                pending, executed = out.pending, out.executed
+                if executed is not last:
+                    last = executed
+                    submission = None if executed is None else _submission(executed)
+                client = pending.client
+                verdict = _new(Verdict)
+                _set_dict(
+                    verdict,
+                    {
+                        "kind": "verdict",
+                        "id": pending.id,
+                        "client": client.name,
+                        "client_id": client.id,
+                        "priority": pending.priority,
+                        "command": pending.command,
+                        "outcome": out.outcome,
+                        "executed": submission,
+                        "decision": out.decision,
+                        "submitted_at": pending.submitted_at,
+                        "decided_at": out.time,
+                        "reason": out.reason,
+                        "clamped": pending.clamped,
+                    },
+                )
+                _set_fields_set(verdict, fields.copy())
+                _set_extra(verdict, None)
+                _set_private(verdict, None)
+                future = cast("asyncio.Future[Verdict] | None", pending.token)
+                pending.token = None
+                if future is not None and not future.done():
+                    future.set_result(verdict)
+                if log:
+                    logger.info(verdict.log_line())
+                if subscriptions:
+                    self._publish(verdict)
             elif type(out) is DecisionData:
-                if self._subscriptions:
+                if subscriptions:
                     self._publish(self._decision_record(out))
             else:
                 assert isinstance(out, NoticeData)
-                if self._subscriptions:
+                if subscriptions:
                     self._publish(
                         Notice(time=out.time, event=out.event, client=out.client, detail=out.detail)
                     )
@@ -542,18 +579,6 @@ class Server:
         self._core.tick(max(at, self._loop.time()))
         self._arm_timer()
         self._flush()
-
-    def _deliver(self, answer: Answer, executed: Submission | None, log: bool) -> None:
-        verdict = _verdict(answer, executed)
-        pending = answer.pending
-        future = cast("asyncio.Future[Verdict] | None", pending.token)
-        pending.token = None
-        if future is not None and not future.done():
-            future.set_result(verdict)
-        if log:
-            logger.info(verdict.log_line())
-        if self._subscriptions:
-            self._publish(verdict)
 
     def _decision_record(self, data: DecisionData) -> Decision:
         if data.record is None:
@@ -701,24 +726,26 @@ class Server:
         client's control hold."""
         if not isinstance(command, Command):
             raise TypeError(f"command: expected a Command, got {command!r}")
-        entry, clamped = client._entry, False
+        core, entry, clamped = self._core, client._entry, False
         if entry.limited:  # the client's own limits (raises ClientLimitExceeded)
-            command, clamped = self._core.limit(entry, command)
+            command, clamped = core.limit(entry, command)
         self.robot.limits.check(command)  # raises CommandOutOfLimits, naming the field
         if clamped or release:
-            pending = self._core.submit(
+            pending = core.submit(
                 entry, command, priority, self._time(), clamped=clamped, release=release
             )
         else:
-            pending = self._core.submit(entry, command, priority, self._time())
+            pending = core.submit(entry, command, priority, self._time())
         # (the core refuses submissions before the server starts: there is a loop)
         future: asyncio.Future[Verdict] = self._loop.create_future()
         pending.token = future
         if not pending.answered:
             if watch:
                 future.add_done_callback(functools.partial(self._cancelled, pending))
-            self._wakeup.set()
-        self._flush()
+            if self._waiter is not None:
+                self._wake()
+        if core.outbox or core.next_deadline != self._timer_at:
+            self._flush()
         return pending, future
 
     def _cancelled(self, pending: Pending, future: asyncio.Future[Verdict]) -> None:
@@ -735,18 +762,32 @@ class Server:
     # ------------------------------------------------------------------ the arbiter
 
     async def _arbitrate(self) -> None:
-        core = self._core
+        """Decide, one decision at a time, while the server runs.  It waits for the
+        first submission (which wakes it, through :meth:`_wake`, in the next turn
+        of the loop), settles only if the configuration or an open hold asks for
+        it, and decides on everything pending."""
+        core, config = self._core, self.config
         while not core.stopping:
-            await self._wakeup.wait()
-            self._wakeup.clear()
-            if not core.pending or core.stopping:
+            if not core.pending:
+                self._waiter = waiter = self._loop.create_future()
+                await waiter
                 continue
-            try:
-                await self._settle()
-            except Exception:  # never expected; deciding late is better than never
-                logger.exception("settling failed; deciding now")
-            if core.pending:
-                await self._decide_once(core.take())
+            if self._holds or config.settle_turns or config.decision_window > 0:
+                try:
+                    await self._settle()
+                except Exception:  # never expected; deciding late is better than never
+                    logger.exception("settling failed; deciding now")
+                if not core.pending or core.stopping:
+                    continue
+            await self._decide_once(core.take())
+
+    def _wake(self) -> None:
+        """Wake the arbiter if it waits for a submission."""
+        waiter = self._waiter
+        if waiter is not None:
+            self._waiter = None
+            if not waiter.done():
+                waiter.set_result(None)
 
     async def _settle(self) -> None:
         """Let the submissions that belong together arrive (see the module doc).
@@ -777,13 +818,29 @@ class Server:
     async def _decide_once(self, batch: list[Pending]) -> None:
         """One decision over ``batch``.  Whatever goes wrong, every command in it is
         answered before the error goes on: a cancellation propagates (the server
-        is stopping); any other error is logged and the arbiter carries on."""
+        is stopping); any other error is logged and the arbiter carries on.
+
+        The winner's ``execute`` is entered in this step; only if it waits does the
+        rest of it run under its deadline (:meth:`_rest`), so a robot that takes a
+        command at once costs no timer and no extra turn of the loop."""
         core = self._core
         try:
             winner = core.decide(batch, self._time())
-            self._flush()
+            if core.outbox:
+                self._flush()
             if winner is not None:
-                outcome, reason = await self._execute(winner)
+                epoch = core.emergency_epoch
+                try:
+                    steps = self.robot.execute(winner.command).__await__()
+                    finished, waiting_on = _enter(steps, "execute")
+                    if not finished:
+                        await self._rest(steps, waiting_on, self.config.execute_timeout, "execute")
+                except Exception as error:
+                    outcome, reason = await self._failed(winner, error)
+                else:
+                    outcome, reason = Outcome.ACCEPTED, ""
+                    if self._failures or core.emergency_epoch != epoch:
+                        reason = await self._after_execute(winner, epoch)
                 control = core.control
                 core.executed(outcome, reason, self._time())
                 if core.control is not control:
@@ -804,18 +861,18 @@ class Server:
             logger.exception("a decision failed; its commands were answered, the server goes on")
             await self._robot_stop("a decision failed")  # whatever it left running
 
-    async def _execute(self, winner: Pending) -> tuple[Outcome, str]:
-        epoch = self._core.emergency_epoch
-        try:
-            await self._bounded(
-                self.robot.execute(winner.command), self.config.execute_timeout, "execute"
-            )
-        except Exception as error:
-            self._failures += 1
-            if self._failures == 1:  # once per run of failures, not on every command
-                logger.error("robot failed to execute %s: %r", winner.command, error)
-            stopped = await self._robot_stop("a command failed")
-            return Outcome.FAILED, repr(error) + ("" if stopped else "; stopping failed too")
+    async def _failed(self, winner: Pending, error: Exception) -> tuple[Outcome, str]:
+        """The robot did not take ``winner`` (it raised, or did not answer in time):
+        logged once per run of failures, and the robot is stopped."""
+        self._failures += 1
+        if self._failures == 1:  # once per run of failures, not on every command
+            logger.error("robot failed to execute %s: %r", winner.command, error)
+        stopped = await self._robot_stop("a command failed")
+        return Outcome.FAILED, repr(error) + ("" if stopped else "; stopping failed too")
+
+    async def _after_execute(self, winner: Pending, epoch: int) -> str:
+        """The robot took ``winner`` after failures, or while an emergency exit fired
+        (``epoch`` is the exit count from before it): the reason its verdict gives."""
         if self._failures:
             logger.warning("robot executes again, after %d failed commands", self._failures)
             self._failures = 0
@@ -826,7 +883,7 @@ class Server:
             reason = "executed, then stopped by an emergency exit"
             if not stopped:
                 reason += " (the stop failed)"
-        return Outcome.ACCEPTED, reason
+        return reason
 
     # ------------------------------------------------------------------ locks, exits
 
