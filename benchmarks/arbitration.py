@@ -9,6 +9,10 @@ Prints one JSON line with, for 1, 10 and 100 clients:
   each decision settles about n commands at once, so decisions per second fall as
   n grows while ``commands_per_s`` (commands answered per second) rises;
 
+- ``commands_per_cpu_s``: the same flood's commands per second of this process's
+  CPU time, a detail that varies less than the wall-clock figure on a shared
+  machine (the targets are on the wall-clock ones);
+
 and, measured in the same run, the baseline: the p50 and p99 of a bare
 ``asyncio.Queue`` hand-off between two tasks at the same random moments; and the
 growth of resident memory over 1,000,000 commands through the server.
@@ -124,14 +128,19 @@ async def flood(clients: int, seconds: float, commands: int | None = None) -> di
                 await client.submit(command)
                 robot.reached.clear()
 
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         first_decision = server.decision_count
         async with asyncio.TaskGroup() as tg:
             for index in range(clients):
                 tg.create_task(client_loop(index))
         elapsed = time.perf_counter() - started
+        cpu = time.process_time() - cpu_started
         decisions = server.decision_count - first_decision
-    result = {"decisions_per_s": decisions / elapsed, "commands_per_s": submitted / elapsed}
+    result = {
+        "decisions_per_s": decisions / elapsed,
+        "commands_per_s": submitted / elapsed,
+        "commands_per_cpu_s": submitted / cpu,
+    }
     if commands is not None:
         gc.collect()
         result["memory_growth_mb"] = (resident_bytes() - memory["after_warmup"]) / 1e6
@@ -151,6 +160,7 @@ async def main() -> dict[str, object]:
             "latency_us": {"p50": lat["p50"], "p99": lat["p99"]},
             "decisions_per_s": fl["decisions_per_s"],
             "commands_per_s": fl["commands_per_s"],
+            "commands_per_cpu_s": fl["commands_per_cpu_s"],
         }
     print(f"... {MEMORY_COMMANDS:,} commands for the memory figure", file=sys.stderr)
     memory = await flood(10, seconds=1e9, commands=MEMORY_COMMANDS)

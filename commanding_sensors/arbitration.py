@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 import random
 from collections import deque
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -274,7 +274,7 @@ class Pending:
         priority: int,
         command: Command,
         submitted_at: float,
-        token: object,
+        token: Any,
         clamped: bool = False,
         release: bool = False,
     ) -> None:

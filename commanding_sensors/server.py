@@ -543,7 +543,7 @@ class Server:
                 _set_fields_set(verdict, fields.copy())
                 _set_extra(verdict, None)
                 _set_private(verdict, None)
-                future = cast("asyncio.Future[Verdict] | None", pending.token)
+                future: asyncio.Future[Verdict] | None = pending.token
                 pending.token = None
                 if future is not None and not future.done():
                     future.set_result(verdict)

@@ -126,6 +126,38 @@ async def test_client_submitting_in_reaction_to_one_event_are_decided_together()
     assert [v.client for v in verdicts if v.outcome is Outcome.ACCEPTED] == ["c8"]
 
 
+async def test_the_commands_of_one_turn_are_decided_together_in_the_next() -> None:
+    """By default (settle_turns 0) a decision takes every command submitted in the
+    turn of the loop before it; one submitted a turn later is the next decision's."""
+    robot = RecordingRobot()
+    async with Server(robot) as server:
+        a, b, c = (server.connect(n, priority=p) for n, p in (("a", 5), ("b", 3), ("c", 1)))
+        first = [a.submit_nowait(Command.go_forward(0.1)), b.submit_nowait(Command.stop())]
+        await asyncio.sleep(0)  # the arbiter decides a's and b's in this turn
+        late = c.submit_nowait(Command.turn_left(10))
+        lost, won, alone = await first[0], await first[1], await late
+    assert lost.decision == won.decision != alone.decision
+    assert (lost.outcome, won.outcome, alone.outcome) == (
+        Outcome.REJECTED,
+        Outcome.ACCEPTED,
+        Outcome.ACCEPTED,
+    )
+
+
+async def test_settle_turns_waits_for_a_quiet_turn() -> None:
+    """With settle_turns 1 a command submitted in the turn after the first still
+    lands in the same decision."""
+    robot = RecordingRobot()
+    async with Server(robot, settle_turns=1) as server:
+        a, c = server.connect("a", priority=5), server.connect("c", priority=1)
+        early = a.submit_nowait(Command.go_forward(0.1))
+        await asyncio.sleep(0)
+        late = c.submit_nowait(Command.turn_left(10))
+        lost, won = await early, await late
+    assert lost.decision == won.decision
+    assert (lost.outcome, won.outcome) == (Outcome.REJECTED, Outcome.ACCEPTED)
+
+
 async def test_a_hold_keeps_slow_reactions_in_the_same_decision() -> None:
     robot = RecordingRobot()
     async with Server(robot) as server:

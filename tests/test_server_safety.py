@@ -15,6 +15,7 @@ from pydantic import ValidationError
 
 from commanding_sensors import (
     Command,
+    CommandName,
     CommandOutOfLimits,
     Decision,
     Motion,
@@ -118,6 +119,26 @@ async def test_execute_leaking_a_cancellation_fails_that_command_and_the_server_
     assert "CancelledError of its own" in bad.reason  # a true reason, not "stopped"
     assert after.outcome is Outcome.ACCEPTED
     assert robot.motion is Motion.STOPPED
+
+
+async def test_an_execute_that_needs_its_task_runs_in_the_arbiters() -> None:
+    """The server enters execute in the arbiter task's own step, so a robot may
+    use what needs a current task (asyncio.timeout), whether it waits or not."""
+
+    class TimeoutRobot(RecordingRobot):
+        async def execute(self, command: Command) -> None:
+            async with asyncio.timeout(1.0):  # RuntimeError outside a task
+                if command.name is CommandName.GO_BKWD:
+                    await asyncio.sleep(0.01)
+            await super().execute(command)
+
+    robot = TimeoutRobot()
+    async with Server(robot) as server:
+        nav = server.connect("nav")
+        quick = await nav.submit(Command.go_forward(0.2))
+        slow = await nav.submit(Command.go_backward(0.2))
+    assert quick.outcome is slow.outcome is Outcome.ACCEPTED, (quick.reason, slow.reason)
+    assert robot.executed == [Command.go_forward(0.2), Command.go_backward(0.2)]
 
 
 async def test_an_execute_that_hangs_fails_after_execute_timeout_and_the_robot_stops() -> None:
