@@ -116,6 +116,10 @@ PATH_POINTS = 2000
 """The most points a whole path is sent with: past it, every other one is left
 out, so that a message stays bounded however long the run."""
 
+BATCH_RECORDS = 1024
+"""The most records an :class:`McapTraceWriter` holds before it turns them into
+messages (a few hundred kilobytes of records: bounded memory)."""
+
 CHUNK_SIZE = 256 * 1024
 """bytes (uncompressed) of an MCAP chunk: a run killed mid-way loses at most the
 chunk it was filling (about a quarter of a minute of experiment 1's robot time)."""
@@ -696,7 +700,15 @@ class McapTraceWriter:
     """The MCAP :class:`~.trace.TraceWriter`: opened with the header, then
     ``write(record)``, ``flush()`` (ends the current chunk, so what was written so
     far survives the process), ``close(end)``; also a context manager.
-    Overwrites ``path``."""
+    Overwrites ``path``.
+
+    ``write`` only holds the record: the held records are turned into messages
+    together, :data:`BATCH_RECORDS` at a time, when a flush ends a chunk, and at
+    the close.  Turning a record into its messages as it comes, between a
+    simulator step and a client's reaction, costs about three times what it costs
+    in a batch (the interpreter's and the CPU's caches are cold each time), and a
+    record held is no more at risk than one in the chunk being filled: neither is
+    in the file before the chunk ends."""
 
     def __init__(
         self,
@@ -705,6 +717,7 @@ class McapTraceWriter:
         *,
         chunk_size: int = CHUNK_SIZE,
         flush_every: float = SYNC_EVERY,
+        batch: int = BATCH_RECORDS,
     ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -724,12 +737,23 @@ class McapTraceWriter:
         self._closed = False
         self._flush_every = flush_every
         self._flushed = time.monotonic()
+        self._batch = max(1, batch)
+        self._held: list[BaseModel] = []
         self._channels.write(header)
 
     def write(self, record: BaseModel) -> None:
         if self._closed:
             raise ValueError(f"{self.path}: the trace is closed")
-        self._channels.write(record)
+        self._held.append(record)
+        if len(self._held) >= self._batch:
+            self._encode()
+
+    def _encode(self) -> None:
+        """Turn the held records into their messages, in the order written."""
+        held, self._held = self._held, []
+        write = self._channels.write
+        for record in held:
+            write(record)
 
     def flush(self) -> None:
         """End the current chunk, at most once every ``flush_every`` s of wall time
@@ -737,18 +761,22 @@ class McapTraceWriter:
         time, and a chunk each time would be small, compress badly and cost an
         index each); a chunk also ends when it reaches ``chunk_size``."""
         if not self._closed and time.monotonic() - self._flushed >= self._flush_every:
+            self._encode()
             self._writer.flush()
             self._flushed = time.monotonic()
 
     def close(self, end: TraceEnd | None = None) -> None:
-        """Write ``end`` (if the run got that far), the paths whole, the footer."""
+        """Write what is held, ``end`` (if the run got that far), the paths whole,
+        the footer."""
         if self._closed:
             return
         try:
+            self._encode()
             if end is not None:
                 self._channels.write(end)
         finally:
             self._closed = True
+            self._held = []
             self._channels.close()
             self._writer.close()
 
