@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import operator
 import struct
 import time
 import typing
@@ -112,6 +113,8 @@ PATH_WHOLE = 20.0
 """s of robot time between two messages of each whole path (``/paths``); the
 recent part starts over from there.  A viewer that jumps in time shows the last
 message of each topic: the two together are the path up to then."""
+PATH_HEIGHT = 0.01
+"""m above the floor the paths are drawn at (over the walls' base lines)."""
 PATH_POINTS = 2000
 """The most points a whole path is sent with: past it, every other one is left
 out, so that a message stays bounded however long the run."""
@@ -257,7 +260,7 @@ def log_line(record: BaseModel, ids: dict[str, int]) -> tuple[str, str, int] | N
     if record.kind not in _LOGGED:  # type: ignore[attr-defined]
         return None
     if isinstance(record, Verdict):
-        level = 2 if record.outcome in (Outcome.ACCEPTED, Outcome.REJECTED) else 3
+        level = 2 if record.outcome in _ANSWERED else 3
         return record.client, record.log_line(), level
     if isinstance(record, Decision):
         winner = record.winner
@@ -285,6 +288,8 @@ def log_line(record: BaseModel, ids: dict[str, int]) -> tuple[str, str, int] | N
 
 
 _LOGGED = frozenset({"verdict", "decision", "notice", "collision", "end"})
+_ANSWERED = frozenset({Outcome.ACCEPTED, Outcome.REJECTED})
+"""Verdicts logged at info level (the others at warning)."""
 
 
 class FoxgloveChannels:
@@ -344,7 +349,11 @@ class FoxgloveChannels:
     # -- the entry point ------------------------------------------------------------
 
     def write(self, record: BaseModel) -> None:
-        """Write ``record`` (any trace record) and the views it changes."""
+        """Write ``record`` (any trace record) and the views it changes: its JSON on
+        its record channel, then what its kind shows (:attr:`_views`), then its
+        ``/log`` line if it has one.  Each record costs a few microseconds; the
+        views of the frequent kinds (pose, state, sonar, infrared) are built
+        directly from the record's numbers."""
         kind: str = record.kind  # type: ignore[attr-defined]
         if kind == "header":
             self._on_header(record)  # type: ignore[arg-type]
@@ -352,32 +361,38 @@ class FoxgloveChannels:
         time: float = record.decided_at if kind == "verdict" else record.time  # type: ignore[attr-defined]
         if not self._header_written:
             self._write_header(time)
-        ns = _ns(time)
+        ns = round(time * 1e9) if time > 0 else 0
         stamp = fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
-        self._bases[kind].log(_record_json(record, kind), ns)
+        data: bytes = record.__pydantic_serializer__.to_json(record)
+        if kind in _NO_ECHO_KINDS:
+            data = data.replace(b"Infinity", b"null")
+        self._bases[kind].log(data, ns)
         view = self._views.get(kind)
         if view is not None:
             view(record, time, ns, stamp)
-        line = log_line(record, self._ids) if kind in _LOGGED else None
-        if line is not None:
-            name, words, level = line
-            message = fm.Log(
-                timestamp=stamp,
-                level=self._levels[level],
-                message=words,
-                name=name,
-            )
-            self._log.log(message, log_time=ns)
+        if kind in _LOGGED:
+            line = log_line(record, self._ids)
+            if line is not None:
+                name, words, level = line
+                message = fm.Log(
+                    timestamp=stamp, level=self._levels[level], message=words, name=name
+                )
+                self._log.log(message, log_time=ns)
 
     def _on_pose_record(
         self, record: PoseRecord, time: float, ns: int, stamp: fm.Timestamp
     ) -> None:
-        truth = record.true_pose
-        self._tf.log(
-            fm.FrameTransforms(transforms=[_transform(stamp, "world", truth, "robot")]),
-            log_time=ns,
+        x, y, heading = record.true_pose
+        half = heading / 2
+        transform = fm.FrameTransform(
+            timestamp=stamp,
+            parent_frame_id="world",
+            child_frame_id="robot",
+            translation=fm.Vector3(x=x, y=y),
+            rotation=fm.Quaternion(z=math.sin(half), w=math.cos(half)),
         )
-        self._true_path.add(truth)
+        self._tf.log(fm.FrameTransforms(transforms=[transform]), log_time=ns)
+        self._true_path.recent.append(fm.Point3(x=x, y=y, z=PATH_HEIGHT))
         if time - self._piece_started >= PATH_PIECE:
             self._send_paths(time)
 
@@ -392,12 +407,13 @@ class FoxgloveChannels:
             self._send_paths(time)
 
     def _on_sonar(self, record: SonarScan, time: float, ns: int, stamp: fm.Timestamp) -> None:
-        if self._geometry.sonar.bearings:
-            self._sonar.log(self._scan(stamp, record.ranges, self._geometry.sonar), log_time=ns)
+        scan = self._scan(stamp, record.ranges, self._geometry.sonar)
+        if scan is not None:
+            self._sonar.log(scan, log_time=ns)
 
     def _on_infrared(self, record: InfraredScan, time: float, ns: int, stamp: fm.Timestamp) -> None:
-        if self._geometry.infrared.bearings:
-            scan = self._scan(stamp, record.ranges, self._geometry.infrared)
+        scan = self._scan(stamp, record.ranges, self._geometry.infrared)
+        if scan is not None:
             self._infrared.log(scan, log_time=ns)
 
     def _on_bumpers(self, record: BumperState, time: float, ns: int, stamp: fm.Timestamp) -> None:
@@ -485,13 +501,15 @@ class FoxgloveChannels:
 
     def _scan(
         self, stamp: fm.Timestamp, ranges: Sequence[float], geometry: SensorGeometry
-    ) -> fm.LaserScan:
+    ) -> fm.LaserScan | None:
         """A LaserScan from the body's centre; no echo stays infinite (ROS's REP
         117: nothing within range).  An evenly spaced ring: one range a sensor, its
         offset added.  Any other layout: a fan of :data:`FAN_SLOTS` bearings, each
         echo's end point (from its sensor's place, along its bearing) in the slot
         of its bearing from the centre, every other slot NaN (nothing drawn)."""
         bearings, places, offsets = geometry
+        if not bearings:
+            return None
         if offsets is not None:
             return fm.LaserScan(
                 timestamp=stamp,
@@ -499,7 +517,7 @@ class FoxgloveChannels:
                 pose=self._identity,
                 start_angle=bearings[0],
                 end_angle=bearings[-1],
-                ranges=[r + o for r, o in zip(ranges, offsets, strict=False)],
+                ranges=list(map(operator.add, ranges, offsets)),
             )
         step = math.tau / FAN_SLOTS
         fan = [math.nan] * FAN_SLOTS
@@ -638,7 +656,7 @@ class _Path:
         self.recent: list[fm.Point3] = []
 
     def add(self, pose: Pose) -> None:
-        self.recent.append(fm.Point3(x=pose.x, y=pose.y, z=0.01))
+        self.recent.append(fm.Point3(x=pose.x, y=pose.y, z=PATH_HEIGHT))
 
     def consolidate(self) -> None:
         self.whole += self.recent
@@ -689,8 +707,7 @@ def _ns(seconds: float) -> int:
 
 def _stamp(seconds: float) -> fm.Timestamp:
     """Robot seconds as a message's timestamp: the very nanoseconds of its log time."""
-    ns = _ns(seconds)
-    return fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+    return fm.Timestamp(*divmod(_ns(seconds), 1_000_000_000))
 
 
 # -- the file -----------------------------------------------------------------------
