@@ -17,6 +17,7 @@ viewer drops its oldest messages, never the run's.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from types import TracebackType
 from typing import Any
 
@@ -26,7 +27,7 @@ from pydantic import BaseModel
 
 from ..errors import CommandingSensorsError
 from .mcap_trace import RECORD_PREFIX, FoxgloveChannels
-from .trace import TraceEnd, TraceHeader
+from .trace import HoldingWriter, TraceHeader
 
 __all__ = ["DEFAULT_PORT", "FoxgloveLive", "LiveViewError", "layout"]
 
@@ -38,9 +39,13 @@ class LiveViewError(CommandingSensorsError, RuntimeError):
     """The live view's server could not start (its port is taken, say)."""
 
 
-class FoxgloveLive:
+class FoxgloveLive(HoldingWriter):
     """Foxglove's WebSocket server with the trace's channels; ``header`` is written
-    first.  ``port=0`` takes any free port (:attr:`port` says which)."""
+    first.  ``port=0`` takes any free port (:attr:`port` says which).
+
+    As the trace file does (:class:`~.trace.HoldingWriter`), it holds what it is
+    given until the next flush, which the run makes every quarter of a second of
+    robot time, and sends it then; a record given after the close is dropped."""
 
     def __init__(
         self, header: TraceHeader, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT
@@ -57,7 +62,7 @@ class FoxgloveLive:
         except RuntimeError as error:  # the SDK's FoxgloveError
             raise LiveViewError(f"cannot serve on {host}:{port}: {error}") from None
         self.host = host
-        self._closed = False
+        super().__init__(hand_every=0.0, closed=None)
         self._channels.write(header)
 
     @property
@@ -68,25 +73,21 @@ class FoxgloveLive:
     def url(self) -> str:
         return f"ws://{self.host}:{self.port}"
 
-    def write(self, record: BaseModel) -> None:
-        """Send ``record`` (and the views it changes) to every viewer."""
-        if not self._closed:
-            self._channels.write(record)
+    def _encode(self, records: Sequence[BaseModel]) -> None:
+        """Send ``records`` (and the views they change) to every viewer."""
+        write = self._channels.write
+        for record in records:
+            write(record)
 
-    def flush(self) -> None:
-        """Nothing to do: every message goes out as it is written."""
+    def _hand_over(self) -> None:
+        """Nothing more to do: every message went out as it was encoded."""
 
-    def close(self, end: TraceEnd | None = None) -> None:
-        """Send ``end`` (if the run got that far) and the paths whole, then stop the
-        server (a join of the SDK's threads: tens of microseconds)."""
-        if self._closed:
-            return
+    def _finish(self) -> None:
+        """Send the paths whole, then stop the server (a join of the SDK's threads:
+        tens of microseconds)."""
         try:
-            if end is not None:
-                self._channels.write(end)
-        finally:
-            self._closed = True
             self._channels.close()
+        finally:
             self._server.stop()
 
     def __enter__(self) -> FoxgloveLive:

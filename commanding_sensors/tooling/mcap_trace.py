@@ -38,7 +38,6 @@ import itertools
 import math
 import operator
 import struct
-import time
 import typing
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from functools import cache
@@ -65,9 +64,11 @@ from ..server import Decision, Notice
 from ..sim.telemetry import CollisionRecord, PoseRecord
 from ..sim.world import World
 from .trace import (
+    BATCH_RECORDS,
     SYNC_EVERY,
     TRACE_VERSION,
     AnyRecord,
+    HoldingWriter,
     Trace,
     TraceEnd,
     TraceError,
@@ -118,10 +119,6 @@ PATH_HEIGHT = 0.01
 PATH_POINTS = 2000
 """The most points a whole path is sent with: past it, every other one is left
 out, so that a message stays bounded however long the run."""
-
-BATCH_RECORDS = 1024
-"""The most records an :class:`McapTraceWriter` holds before it turns them into
-messages (a few hundred kilobytes of records: bounded memory)."""
 
 CHUNK_SIZE = 256 * 1024
 """bytes (uncompressed) of an MCAP chunk: a run killed mid-way loses at most the
@@ -713,19 +710,17 @@ def _stamp(seconds: float) -> fm.Timestamp:
 # -- the file -----------------------------------------------------------------------
 
 
-class McapTraceWriter:
+class McapTraceWriter(HoldingWriter):
     """The MCAP :class:`~.trace.TraceWriter`: opened with the header, then
     ``write(record)``, ``flush()`` (ends the current chunk, so what was written so
     far survives the process), ``close(end)``; also a context manager.
     Overwrites ``path``.
 
-    ``write`` only holds the record: the held records are turned into messages
-    together, :data:`BATCH_RECORDS` at a time, when a flush ends a chunk, and at
-    the close.  Turning a record into its messages as it comes, between a
-    simulator step and a client's reaction, costs about three times what it costs
-    in a batch (the interpreter's and the CPU's caches are cold each time), and a
-    record held is no more at risk than one in the chunk being filled: neither is
-    in the file before the chunk ends."""
+    As every :class:`~.trace.HoldingWriter`, it holds the records written and
+    turns them into their messages together (at most ``batch`` held), when a
+    flush ends a chunk and at the close: a held record is no more at risk than
+    one in the chunk being filled, as neither is in the file before the chunk
+    ends."""
 
     def __init__(
         self,
@@ -741,6 +736,7 @@ class McapTraceWriter:
         self._context = foxglove.Context()
         # zstd at level 1: as small as the default level here, and faster; on the
         # writing thread, as a run on a busy machine gains nothing from more.
+        # (lz4 costs about as much here and makes the file a third larger.)
         options = MCAPWriteOptions(
             chunk_size=chunk_size,
             compression_level=1,
@@ -751,50 +747,28 @@ class McapTraceWriter:
             self.path, allow_overwrite=True, context=self._context, writer_options=options
         )
         self._channels = FoxgloveChannels(self._context)
-        self._closed = False
-        self._flush_every = flush_every
-        self._flushed = time.monotonic()
-        self._batch = max(1, batch)
-        self._held: list[BaseModel] = []
+        super().__init__(
+            hand_every=flush_every, closed=f"{self.path}: the trace is closed", batch=batch
+        )
         self._channels.write(header)
 
-    def write(self, record: BaseModel) -> None:
-        if self._closed:
-            raise ValueError(f"{self.path}: the trace is closed")
-        self._held.append(record)
-        if len(self._held) >= self._batch:
-            self._encode()
-
-    def _encode(self) -> None:
-        """Turn the held records into their messages, in the order written."""
-        held, self._held = self._held, []
+    def _encode(self, records: Sequence[BaseModel]) -> None:
         write = self._channels.write
-        for record in held:
+        for record in records:
             write(record)
 
-    def flush(self) -> None:
-        """End the current chunk, at most once every ``flush_every`` s of wall time
-        (:data:`~.trace.SYNC_EVERY`: a run asks every quarter of a second of robot
+    def _hand_over(self) -> None:
+        """End the current chunk (at most once every ``flush_every`` s of wall time,
+        :data:`~.trace.SYNC_EVERY`: a run asks every quarter of a second of robot
         time, and a chunk each time would be small, compress badly and cost an
         index each); a chunk also ends when it reaches ``chunk_size``."""
-        if not self._closed and time.monotonic() - self._flushed >= self._flush_every:
-            self._encode()
-            self._writer.flush()
-            self._flushed = time.monotonic()
+        self._writer.flush()
 
-    def close(self, end: TraceEnd | None = None) -> None:
-        """Write what is held, ``end`` (if the run got that far), the paths whole,
-        the footer."""
-        if self._closed:
-            return
+    def _finish(self) -> None:
+        """The paths whole, the footer."""
         try:
-            self._encode()
-            if end is not None:
-                self._channels.write(end)
-        finally:
-            self._closed = True
-            self._held = []
             self._channels.close()
+        finally:
             self._writer.close()
 
     def __enter__(self) -> McapTraceWriter:

@@ -213,43 +213,119 @@ class TraceWriter(RecordSink, Protocol):
 
 SYNC_EVERY = 1.0
 """s of wall time: how often a flush also asks the disk to keep the data (fsync),
-so a power cut loses at most this much; a flush in between is one system call."""
+so a power cut loses at most this much."""
+
+HAND_EVERY = 0.2
+"""s of wall time: how often at most a JSON-lines flush hands the held lines to
+the operating system (a real-time run flushes every quarter of a second, so each
+of its flushes does; a virtual-time run, some hundred robot seconds a wall
+second, would otherwise make a system call every few milliseconds)."""
+
+BATCH_RECORDS = 1024
+"""The most records a trace writer holds before it encodes them (a few hundred
+kilobytes of records: bounded memory)."""
 
 
-class JsonLinesWriter:
-    """The JSON-lines :class:`TraceWriter`: one record a line, the header first."""
+class HoldingWriter:
+    """What the trace writers share: ``write`` only holds the record; the held
+    records are encoded together (:meth:`_encode`, in the order written) when
+    ``batch`` are held, at a flush that hands them on (:meth:`_hand_over`, at
+    most once every ``hand_every`` s of wall time) and at the close.
 
-    def __init__(self, path: Path, header: TraceHeader) -> None:
-        self.path = path
-        self._file: IO[str] | None = path.open("w", encoding="utf-8")
-        self._synced = time.monotonic()
-        self.write(header)
-        self.flush()
+    Encoding a record as it comes, between a simulator step and a client's
+    reaction, costs two to three times what it costs among others (the
+    interpreter's and the processor's caches are cold each time), and a held
+    record is no more at risk than a written one that was not yet handed on: a
+    kill loses both.  A subclass opens its file, calls ``super().__init__``,
+    then writes the header; it defines :meth:`_encode`, :meth:`_hand_over` and
+    :meth:`_finish`.  ``closed``: what a write after the close raises (a
+    ``ValueError`` with that message), or ``None``: such a record is dropped."""
+
+    def __init__(
+        self, *, hand_every: float, closed: str | None, batch: int = BATCH_RECORDS
+    ) -> None:
+        self._held: list[BaseModel] = []
+        self._batch = max(1, batch)
+        self._hand_every = hand_every
+        self._handed = time.monotonic()
+        self._closed = False
+        self._closed_error = closed
 
     def write(self, record: BaseModel) -> None:
-        if self._file is None:
-            raise ValueError(f"{self.path}: the trace is closed")
-        self._file.write(record.model_dump_json() + "\n")
+        if self._closed:
+            if self._closed_error is not None:
+                raise ValueError(self._closed_error)
+            return
+        self._held.append(record)
+        if len(self._held) >= self._batch:
+            self._encode_held()
+
+    def _encode_held(self) -> None:
+        held, self._held = self._held, []
+        if held:
+            self._encode(held)
 
     def flush(self) -> None:
-        if self._file is None:
+        """Encode what is held and hand it on, at most once every ``hand_every`` s
+        of wall time (the run asks every quarter of a second of robot time)."""
+        if not self._closed and time.monotonic() - self._handed >= self._hand_every:
+            self._encode_held()
+            self._hand_over()
+            self._handed = time.monotonic()
+
+    def close(self, end: TraceEnd | None = None) -> None:
+        """Encode what is held and ``end`` (if the run got that far), then end the
+        file (:meth:`_finish`), even if encoding failed."""
+        if self._closed:
             return
+        try:
+            self._encode_held()
+            if end is not None:
+                self._encode([end])
+        finally:
+            self._closed = True
+            self._held = []
+            self._finish()
+
+    def _encode(self, records: Sequence[BaseModel]) -> None:
+        """Encode ``records`` (in time order) into the file's buffers."""
+        raise NotImplementedError
+
+    def _hand_over(self) -> None:
+        """Hand what was encoded to the operating system (or end a chunk)."""
+        raise NotImplementedError
+
+    def _finish(self) -> None:
+        """Hand over the rest and close the file."""
+        raise NotImplementedError
+
+
+class JsonLinesWriter(HoldingWriter):
+    """The JSON-lines :class:`TraceWriter`: one record a line, the header first."""
+
+    def __init__(self, path: Path, header: TraceHeader, *, hand_every: float = HAND_EVERY) -> None:
+        self.path = path
+        self._file: IO[bytes] = path.open("wb")
+        super().__init__(hand_every=hand_every, closed=f"{path}: the trace is closed")
+        self._synced = time.monotonic()
+        self._encode([header])
+        self._file.flush()
+
+    def _encode(self, records: Sequence[BaseModel]) -> None:
+        self._file.write(b"".join(r.__pydantic_serializer__.to_json(r) + b"\n" for r in records))
+
+    def _hand_over(self) -> None:
         self._file.flush()
         if time.monotonic() - self._synced >= SYNC_EVERY:
             os.fsync(self._file.fileno())
             self._synced = time.monotonic()
 
-    def close(self, end: TraceEnd | None = None) -> None:
-        if self._file is None:
-            return
+    def _finish(self) -> None:
         try:
-            if end is not None:
-                self.write(end)
             self._file.flush()
             os.fsync(self._file.fileno())
         finally:
             self._file.close()
-            self._file = None
 
 
 FOXGLOVE_EXTRA = 'pip install -e ".[foxglove]"'
