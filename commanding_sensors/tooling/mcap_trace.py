@@ -35,6 +35,7 @@ the replay import it only for a ``.mcap`` path.
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import operator
 import struct
@@ -242,6 +243,17 @@ def record_schema(model: type[BaseModel]) -> dict[str, Any]:
     return schema
 
 
+@cache
+def _channel_schema(model: type[BaseModel]) -> foxglove.Schema:
+    """The Foxglove schema of a JSON channel of ``model``'s records, made once a
+    process (a trace opens fifteen such channels)."""
+    schema = record_schema(model) if model is not ControlChange else model.model_json_schema()
+    data = json.dumps(schema).encode()
+    return foxglove.Schema(
+        name=schema.get("title", model.__name__), encoding="jsonschema", data=data
+    )
+
+
 def _record_json(record: BaseModel, kind: str) -> bytes:
     """The record as its channel's JSON (bytes), no echo as ``null``."""
     data: bytes = record.__pydantic_serializer__.to_json(record)
@@ -299,7 +311,10 @@ class FoxgloveChannels:
     def __init__(self, context: foxglove.Context) -> None:
         self._records = {
             kind: foxglove.Channel(
-                RECORD_PREFIX + kind, schema=record_schema(model), context=context
+                RECORD_PREFIX + kind,
+                message_encoding="json",
+                schema=_channel_schema(model),
+                context=context,
             )
             for kind, model in _RECORD_MODELS.items()
         }
@@ -313,7 +328,10 @@ class FoxgloveChannels:
         self._log = fch.LogChannel("/log", context=context)
         self._bases = {kind: channel.base for kind, channel in self._records.items()}
         self._control = foxglove.Channel(
-            "/control", schema=ControlChange.model_json_schema(), context=context
+            "/control",
+            message_encoding="json",
+            schema=_channel_schema(ControlChange),
+            context=context,
         )
         levels = fm.LogLevel
         self._levels = (levels.Unknown, levels.Debug, levels.Info, levels.Warning, levels.Error)
