@@ -342,6 +342,7 @@ class FoxgloveChannels:
         self._geometry = sensor_geometry()  # the LABMATE's, until the header names the robot
         self._header: TraceHeader | None = None
         self._header_written = False
+        self._stamp_ns, self._stamp = 0, fm.Timestamp(0, 0)
         self._world_message: fm.SceneUpdate | None = None
         self._start = Pose(0.0, 0.0, 0.0)
         self._truth = True
@@ -377,7 +378,10 @@ class FoxgloveChannels:
         if not self._header_written:
             self._write_header(time)
         ns = round(time * 1e9) if time > 0 else 0
-        stamp = fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+        if ns != self._stamp_ns:  # half the records share the time of the one before
+            self._stamp_ns = ns
+            self._stamp = fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+        stamp = self._stamp
         data: bytes = record.__pydantic_serializer__.to_json(record)
         if kind in _NO_ECHO_KINDS:
             data = data.replace(b"Infinity", b"null")
