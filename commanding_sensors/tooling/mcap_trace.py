@@ -52,7 +52,6 @@ import mcap.exceptions
 import mcap.records
 import mcap.stream_reader
 import zstandard
-from foxglove import channels as fch
 from foxglove import messages as fm
 from foxglove.mcap import MCAPWriteOptions
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -108,6 +107,19 @@ TOPICS = (
 )
 """The channels of Foxglove's views, beside the record channels."""
 
+_VIEW_SCHEMAS: dict[str, Any] = {
+    "/world": fm.SceneUpdate,
+    "/tf": fm.FrameTransforms,
+    "/paths": fm.SceneUpdate,
+    "/paths/recent": fm.SceneUpdate,
+    "/sonar": fm.LaserScan,
+    "/infrared": fm.LaserScan,
+    "/bumpers": fm.SceneUpdate,
+    "/log": fm.Log,
+}
+"""Each view channel's message type (a well-known Foxglove schema); ``/control``
+is a JSON channel."""
+
 PATH_PIECE = 2.0
 """s of robot time between two messages of each path's recent part
 (``/paths/recent``), and of the world and the odometry's origin again."""
@@ -116,7 +128,9 @@ PATH_WHOLE = 20.0
 recent part starts over from there.  A viewer that jumps in time shows the last
 message of each topic: the two together are the path up to then."""
 PATH_HEIGHT = 0.01
-"""m above the floor the paths are drawn at (over the walls' base lines)."""
+"""m above the floor the paths are drawn at (over the walls' base lines): the
+height of the line's own pose, so that its points, at height 0, are two numbers
+each on the wire, not three (a third less of the paths' bytes)."""
 PATH_POINTS = 2000
 """The most points a whole path is sent with: past it, every other one is left
 out, so that a message stays bounded however long the run."""
@@ -318,14 +332,22 @@ class FoxgloveChannels:
             )
             for kind, model in _RECORD_MODELS.items()
         }
-        self._world = fch.SceneUpdateChannel("/world", context=context)
-        self._tf = fch.FrameTransformsChannel("/tf", context=context)
-        self._paths = fch.SceneUpdateChannel("/paths", context=context)
-        self._recent = fch.SceneUpdateChannel("/paths/recent", context=context)
-        self._sonar = fch.LaserScanChannel("/sonar", context=context)
-        self._infrared = fch.LaserScanChannel("/infrared", context=context)
-        self._bumpers = fch.SceneUpdateChannel("/bumpers", context=context)
-        self._log = fch.LogChannel("/log", context=context)
+        # Foxglove's well-known schemas on plain protobuf channels, each message
+        # logged as the bytes its own encode() gives: a third of what logging the
+        # message object through the SDK's typed channel costs.
+        views = {
+            topic: foxglove.Channel(
+                topic, schema=kind.get_schema(), message_encoding="protobuf", context=context
+            )
+            for topic, kind in _VIEW_SCHEMAS.items()
+        }
+        self._view_channels = list(views.values())
+        self._world, self._tf, self._paths, self._recent = (
+            views[t].base for t in ("/world", "/tf", "/paths", "/paths/recent")
+        )
+        self._sonar, self._infrared, self._bumpers, self._log = (
+            views[t].base for t in ("/sonar", "/infrared", "/bumpers", "/log")
+        )
         self._bases = {kind: channel.base for kind, channel in self._records.items()}
         self._control = foxglove.Channel(
             "/control",
@@ -343,13 +365,14 @@ class FoxgloveChannels:
         self._header: TraceHeader | None = None
         self._header_written = False
         self._stamp_ns, self._stamp = 0, fm.Timestamp(0, 0)
-        self._world_message: fm.SceneUpdate | None = None
+        self._world_message: bytes | None = None
         self._start = Pose(0.0, 0.0, 0.0)
         self._truth = True
         self._ids: dict[str, int] = {}
         self._priorities: dict[str, int] = {}
-        self._true_path = _Path("true", "world", (0.1, 0.4, 0.9), self._identity)
-        self._odometry_path = _Path("odometry", "odom", (0.9, 0.5, 0.1), self._identity)
+        raised = fm.Pose(position=fm.Vector3(z=PATH_HEIGHT), orientation=self._upright)
+        self._true_path = _Path("true", "world", (0.1, 0.4, 0.9), raised)
+        self._odometry_path = _Path("odometry", "odom", (0.9, 0.5, 0.1), raised)
         self._piece_started = self._whole_started = 0.0
         self._closed = False
         self._views: dict[str, Callable[[Any, float, int, fm.Timestamp], None]] = {
@@ -396,7 +419,7 @@ class FoxgloveChannels:
                 message = fm.Log(
                     timestamp=stamp, level=self._levels[level], message=words, name=name
                 )
-                self._log.log(message, log_time=ns)
+                self._log.log(message.encode(), ns)
 
     def _on_pose_record(
         self, record: PoseRecord, time: float, ns: int, stamp: fm.Timestamp
@@ -410,8 +433,8 @@ class FoxgloveChannels:
             translation=fm.Vector3(x=x, y=y),
             rotation=fm.Quaternion(z=math.sin(half), w=math.cos(half)),
         )
-        self._tf.log(fm.FrameTransforms(transforms=[transform]), log_time=ns)
-        self._true_path.recent.append(fm.Point3(x=x, y=y, z=PATH_HEIGHT))
+        self._tf.log(fm.FrameTransforms(transforms=[transform]).encode(), ns)
+        self._true_path.recent.append(fm.Point3(x=x, y=y))
         if time - self._piece_started >= PATH_PIECE:
             self._send_paths(time)
 
@@ -420,7 +443,7 @@ class FoxgloveChannels:
         transforms = [_transform(stamp, "odom", odometry, "odometry")]
         if not self._truth:
             transforms.append(_transform(stamp, "odom", odometry, "robot"))
-        self._tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
+        self._tf.log(fm.FrameTransforms(transforms=transforms).encode(), ns)
         self._odometry_path.add(odometry)
         if time - self._piece_started >= PATH_PIECE:
             self._send_paths(time)
@@ -428,15 +451,15 @@ class FoxgloveChannels:
     def _on_sonar(self, record: SonarScan, time: float, ns: int, stamp: fm.Timestamp) -> None:
         scan = self._scan(stamp, record.ranges, self._geometry.sonar)
         if scan is not None:
-            self._sonar.log(scan, log_time=ns)
+            self._sonar.log(scan.encode(), ns)
 
     def _on_infrared(self, record: InfraredScan, time: float, ns: int, stamp: fm.Timestamp) -> None:
         scan = self._scan(stamp, record.ranges, self._geometry.infrared)
         if scan is not None:
-            self._infrared.log(scan, log_time=ns)
+            self._infrared.log(scan.encode(), ns)
 
     def _on_bumpers(self, record: BumperState, time: float, ns: int, stamp: fm.Timestamp) -> None:
-        self._bumpers.log(self._bumper_scene(time, record.pressed), log_time=ns)
+        self._bumpers.log(self._bumper_scene(time, record.pressed).encode(), ns)
 
     def _on_notice(self, record: Notice, time: float, ns: int, stamp: fm.Timestamp) -> None:
         if record.event in ("control", "idle", "stop"):
@@ -453,13 +476,13 @@ class FoxgloveChannels:
                 self._write_header(0.0)
             if self._true_path.recent or self._odometry_path.recent:
                 self._send_paths(self._piece_started, whole=True)
-            json_channels = [*self._records.values(), self._control]
-            for channel in json_channels:
+            channels = [*self._records.values(), self._control, *self._view_channels]
+            for channel in channels:
                 channel.close()
-            # The SDK keeps every JSON channel it makes in a module registry (for
-            # its foxglove.log); forgotten here, or each trace written would stay.
+            # The SDK keeps every channel it makes in a module registry (for its
+            # foxglove.log); forgotten here, or each trace written would stay.
             registry = getattr(foxglove.channel, "_channels_by_id", {})
-            for channel in json_channels:
+            for channel in channels:
                 registry.pop(channel.id(), None)
 
     # -- the views ------------------------------------------------------------------
@@ -485,7 +508,7 @@ class FoxgloveChannels:
             raise ValueError("the header comes first")
         self._bases["header"].log(_record_json(self._header, "header"), _ns(time))
         if self._header.world is not None:
-            self._world_message = self._world_scene(time, World(self._header.world))
+            self._world_message = self._world_scene(time, World(self._header.world)).encode()
         self._republish(time)
 
     def _republish(self, time: float) -> None:
@@ -494,9 +517,9 @@ class FoxgloveChannels:
         ns = _ns(time)
         stamp = _stamp(time)
         origin = _transform(stamp, "world", self._start, "odom")
-        self._tf.log(fm.FrameTransforms(transforms=[origin]), log_time=ns)
+        self._tf.log(fm.FrameTransforms(transforms=[origin]).encode(), ns)
         if self._world_message is not None:
-            self._world.log(self._world_message, log_time=ns)
+            self._world.log(self._world_message, ns)
 
     def _send_paths(self, time: float, whole: bool = False) -> None:
         """Each path's recent part, or (every :data:`PATH_WHOLE`, and at the end)
@@ -508,13 +531,11 @@ class FoxgloveChannels:
         if whole or time - self._whole_started >= PATH_WHOLE:
             for path in paths:
                 path.consolidate()
-            self._paths.log(
-                fm.SceneUpdate(entities=[p.entity(stamp, whole=True) for p in paths]), log_time=ns
-            )
+            wholes = fm.SceneUpdate(entities=[p.entity(stamp, whole=True) for p in paths])
+            self._paths.log(wholes.encode(), ns)
             self._whole_started = time
-        self._recent.log(
-            fm.SceneUpdate(entities=[p.entity(stamp, whole=False) for p in paths]), log_time=ns
-        )
+        recent = fm.SceneUpdate(entities=[p.entity(stamp, whole=False) for p in paths])
+        self._recent.log(recent.encode(), ns)
         self._piece_started = time
         self._republish(time)
 
@@ -675,7 +696,7 @@ class _Path:
         self.recent: list[fm.Point3] = []
 
     def add(self, pose: Pose) -> None:
-        self.recent.append(fm.Point3(x=pose.x, y=pose.y, z=PATH_HEIGHT))
+        self.recent.append(fm.Point3(x=pose.x, y=pose.y))
 
     def consolidate(self) -> None:
         self.whole += self.recent
