@@ -16,7 +16,10 @@ A run writes its trace as it goes, through a :class:`TraceWriter` (open with a
 header, ``write(record)``, ``flush()``, ``close(end)``) that :func:`open_trace`
 picks by the file's suffix from :data:`TRACE_FORMATS` (``.jsonl``: JSON lines, the
 canonical format; ``.mcap``: MCAP, :mod:`.mcap_trace`, with the ``foxglove`` extra);
-:func:`load_trace` reads either by its suffix.
+:func:`load_trace` reads either by its suffix.  Every writer (and the live view)
+is a :class:`HoldingWriter`: it holds the records written and encodes them
+together, at its flushes and when a batch is full: a third to a half of what
+encoding each as it comes costs.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ __all__ = [
     "TRACE_FORMATS",
     "TRACE_VERSION",
     "ClientEntry",
+    "HoldingWriter",
     "JsonLinesWriter",
     "RecordSink",
     "Trace",
