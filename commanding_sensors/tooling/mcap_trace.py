@@ -35,9 +35,10 @@ the replay import it only for a ``.mcap`` path.
 from __future__ import annotations
 
 import itertools
+import json
 import math
+import operator
 import struct
-import time
 import typing
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from functools import cache
@@ -51,7 +52,6 @@ import mcap.exceptions
 import mcap.records
 import mcap.stream_reader
 import zstandard
-from foxglove import channels as fch
 from foxglove import messages as fm
 from foxglove.mcap import MCAPWriteOptions
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -64,9 +64,11 @@ from ..server import Decision, Notice
 from ..sim.telemetry import CollisionRecord, PoseRecord
 from ..sim.world import World
 from .trace import (
+    BATCH_RECORDS,
     SYNC_EVERY,
     TRACE_VERSION,
     AnyRecord,
+    HoldingWriter,
     Trace,
     TraceEnd,
     TraceError,
@@ -105,6 +107,19 @@ TOPICS = (
 )
 """The channels of Foxglove's views, beside the record channels."""
 
+_VIEW_SCHEMAS: dict[str, Any] = {
+    "/world": fm.SceneUpdate,
+    "/tf": fm.FrameTransforms,
+    "/paths": fm.SceneUpdate,
+    "/paths/recent": fm.SceneUpdate,
+    "/sonar": fm.LaserScan,
+    "/infrared": fm.LaserScan,
+    "/bumpers": fm.SceneUpdate,
+    "/log": fm.Log,
+}
+"""Each view channel's message type (a well-known Foxglove schema); ``/control``
+is a JSON channel."""
+
 PATH_PIECE = 2.0
 """s of robot time between two messages of each path's recent part
 (``/paths/recent``), and of the world and the odometry's origin again."""
@@ -112,6 +127,10 @@ PATH_WHOLE = 20.0
 """s of robot time between two messages of each whole path (``/paths``); the
 recent part starts over from there.  A viewer that jumps in time shows the last
 message of each topic: the two together are the path up to then."""
+PATH_HEIGHT = 0.01
+"""m above the floor the paths are drawn at (over the walls' base lines): the
+height of the line's own pose, so that its points, at height 0, are two numbers
+each on the wire, not three (a third less of the paths' bytes)."""
 PATH_POINTS = 2000
 """The most points a whole path is sent with: past it, every other one is left
 out, so that a message stays bounded however long the run."""
@@ -238,6 +257,17 @@ def record_schema(model: type[BaseModel]) -> dict[str, Any]:
     return schema
 
 
+@cache
+def _channel_schema(model: type[BaseModel]) -> foxglove.Schema:
+    """The Foxglove schema of a JSON channel of ``model``'s records, made once a
+    process (a trace opens fifteen such channels)."""
+    schema = record_schema(model) if model is not ControlChange else model.model_json_schema()
+    data = json.dumps(schema).encode()
+    return foxglove.Schema(
+        name=schema.get("title", model.__name__), encoding="jsonschema", data=data
+    )
+
+
 def _record_json(record: BaseModel, kind: str) -> bytes:
     """The record as its channel's JSON (bytes), no echo as ``null``."""
     data: bytes = record.__pydantic_serializer__.to_json(record)
@@ -253,7 +283,7 @@ def log_line(record: BaseModel, ids: dict[str, int]) -> tuple[str, str, int] | N
     if record.kind not in _LOGGED:  # type: ignore[attr-defined]
         return None
     if isinstance(record, Verdict):
-        level = 2 if record.outcome in (Outcome.ACCEPTED, Outcome.REJECTED) else 3
+        level = 2 if record.outcome in _ANSWERED else 3
         return record.client, record.log_line(), level
     if isinstance(record, Decision):
         winner = record.winner
@@ -281,6 +311,8 @@ def log_line(record: BaseModel, ids: dict[str, int]) -> tuple[str, str, int] | N
 
 
 _LOGGED = frozenset({"verdict", "decision", "notice", "collision", "end"})
+_ANSWERED = frozenset({Outcome.ACCEPTED, Outcome.REJECTED})
+"""Verdicts logged at info level (the others at warning)."""
 
 
 class FoxgloveChannels:
@@ -293,21 +325,35 @@ class FoxgloveChannels:
     def __init__(self, context: foxglove.Context) -> None:
         self._records = {
             kind: foxglove.Channel(
-                RECORD_PREFIX + kind, schema=record_schema(model), context=context
+                RECORD_PREFIX + kind,
+                message_encoding="json",
+                schema=_channel_schema(model),
+                context=context,
             )
             for kind, model in _RECORD_MODELS.items()
         }
-        self._world = fch.SceneUpdateChannel("/world", context=context)
-        self._tf = fch.FrameTransformsChannel("/tf", context=context)
-        self._paths = fch.SceneUpdateChannel("/paths", context=context)
-        self._recent = fch.SceneUpdateChannel("/paths/recent", context=context)
-        self._sonar = fch.LaserScanChannel("/sonar", context=context)
-        self._infrared = fch.LaserScanChannel("/infrared", context=context)
-        self._bumpers = fch.SceneUpdateChannel("/bumpers", context=context)
-        self._log = fch.LogChannel("/log", context=context)
+        # Foxglove's well-known schemas on plain protobuf channels, each message
+        # logged as the bytes its own encode() gives: a third of what logging the
+        # message object through the SDK's typed channel costs.
+        views = {
+            topic: foxglove.Channel(
+                topic, schema=kind.get_schema(), message_encoding="protobuf", context=context
+            )
+            for topic, kind in _VIEW_SCHEMAS.items()
+        }
+        self._view_channels = list(views.values())
+        self._world, self._tf, self._paths, self._recent = (
+            views[t].base for t in ("/world", "/tf", "/paths", "/paths/recent")
+        )
+        self._sonar, self._infrared, self._bumpers, self._log = (
+            views[t].base for t in ("/sonar", "/infrared", "/bumpers", "/log")
+        )
         self._bases = {kind: channel.base for kind, channel in self._records.items()}
         self._control = foxglove.Channel(
-            "/control", schema=ControlChange.model_json_schema(), context=context
+            "/control",
+            message_encoding="json",
+            schema=_channel_schema(ControlChange),
+            context=context,
         )
         levels = fm.LogLevel
         self._levels = (levels.Unknown, levels.Debug, levels.Info, levels.Warning, levels.Error)
@@ -318,13 +364,15 @@ class FoxgloveChannels:
         self._geometry = sensor_geometry()  # the LABMATE's, until the header names the robot
         self._header: TraceHeader | None = None
         self._header_written = False
-        self._world_message: fm.SceneUpdate | None = None
+        self._stamp_ns, self._stamp = 0, fm.Timestamp(0, 0)
+        self._world_message: bytes | None = None
         self._start = Pose(0.0, 0.0, 0.0)
         self._truth = True
         self._ids: dict[str, int] = {}
         self._priorities: dict[str, int] = {}
-        self._true_path = _Path("true", "world", (0.1, 0.4, 0.9), self._identity)
-        self._odometry_path = _Path("odometry", "odom", (0.9, 0.5, 0.1), self._identity)
+        raised = fm.Pose(position=fm.Vector3(z=PATH_HEIGHT), orientation=self._upright)
+        self._true_path = _Path("true", "world", (0.1, 0.4, 0.9), raised)
+        self._odometry_path = _Path("odometry", "odom", (0.9, 0.5, 0.1), raised)
         self._piece_started = self._whole_started = 0.0
         self._closed = False
         self._views: dict[str, Callable[[Any, float, int, fm.Timestamp], None]] = {
@@ -340,7 +388,11 @@ class FoxgloveChannels:
     # -- the entry point ------------------------------------------------------------
 
     def write(self, record: BaseModel) -> None:
-        """Write ``record`` (any trace record) and the views it changes."""
+        """Write ``record`` (any trace record) and the views it changes: its JSON on
+        its record channel, then what its kind shows (:attr:`_views`), then its
+        ``/log`` line if it has one.  Each record costs a few microseconds; the
+        views of the frequent kinds (pose, state, sonar, infrared) are built
+        directly from the record's numbers."""
         kind: str = record.kind  # type: ignore[attr-defined]
         if kind == "header":
             self._on_header(record)  # type: ignore[arg-type]
@@ -348,32 +400,41 @@ class FoxgloveChannels:
         time: float = record.decided_at if kind == "verdict" else record.time  # type: ignore[attr-defined]
         if not self._header_written:
             self._write_header(time)
-        ns = _ns(time)
-        stamp = fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
-        self._bases[kind].log(_record_json(record, kind), ns)
+        ns = round(time * 1e9) if time > 0 else 0
+        if ns != self._stamp_ns:  # half the records share the time of the one before
+            self._stamp_ns = ns
+            self._stamp = fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+        stamp = self._stamp
+        data: bytes = record.__pydantic_serializer__.to_json(record)
+        if kind in _NO_ECHO_KINDS:
+            data = data.replace(b"Infinity", b"null")
+        self._bases[kind].log(data, ns)
         view = self._views.get(kind)
         if view is not None:
             view(record, time, ns, stamp)
-        line = log_line(record, self._ids) if kind in _LOGGED else None
-        if line is not None:
-            name, words, level = line
-            message = fm.Log(
-                timestamp=stamp,
-                level=self._levels[level],
-                message=words,
-                name=name,
-            )
-            self._log.log(message, log_time=ns)
+        if kind in _LOGGED:
+            line = log_line(record, self._ids)
+            if line is not None:
+                name, words, level = line
+                message = fm.Log(
+                    timestamp=stamp, level=self._levels[level], message=words, name=name
+                )
+                self._log.log(message.encode(), ns)
 
     def _on_pose_record(
         self, record: PoseRecord, time: float, ns: int, stamp: fm.Timestamp
     ) -> None:
-        truth = record.true_pose
-        self._tf.log(
-            fm.FrameTransforms(transforms=[_transform(stamp, "world", truth, "robot")]),
-            log_time=ns,
+        x, y, heading = record.true_pose
+        half = heading / 2
+        transform = fm.FrameTransform(
+            timestamp=stamp,
+            parent_frame_id="world",
+            child_frame_id="robot",
+            translation=fm.Vector3(x=x, y=y),
+            rotation=fm.Quaternion(z=math.sin(half), w=math.cos(half)),
         )
-        self._true_path.add(truth)
+        self._tf.log(fm.FrameTransforms(transforms=[transform]).encode(), ns)
+        self._true_path.recent.append(fm.Point3(x=x, y=y))
         if time - self._piece_started >= PATH_PIECE:
             self._send_paths(time)
 
@@ -382,22 +443,23 @@ class FoxgloveChannels:
         transforms = [_transform(stamp, "odom", odometry, "odometry")]
         if not self._truth:
             transforms.append(_transform(stamp, "odom", odometry, "robot"))
-        self._tf.log(fm.FrameTransforms(transforms=transforms), log_time=ns)
+        self._tf.log(fm.FrameTransforms(transforms=transforms).encode(), ns)
         self._odometry_path.add(odometry)
         if time - self._piece_started >= PATH_PIECE:
             self._send_paths(time)
 
     def _on_sonar(self, record: SonarScan, time: float, ns: int, stamp: fm.Timestamp) -> None:
-        if self._geometry.sonar.bearings:
-            self._sonar.log(self._scan(stamp, record.ranges, self._geometry.sonar), log_time=ns)
+        scan = self._scan(stamp, record.ranges, self._geometry.sonar)
+        if scan is not None:
+            self._sonar.log(scan.encode(), ns)
 
     def _on_infrared(self, record: InfraredScan, time: float, ns: int, stamp: fm.Timestamp) -> None:
-        if self._geometry.infrared.bearings:
-            scan = self._scan(stamp, record.ranges, self._geometry.infrared)
-            self._infrared.log(scan, log_time=ns)
+        scan = self._scan(stamp, record.ranges, self._geometry.infrared)
+        if scan is not None:
+            self._infrared.log(scan.encode(), ns)
 
     def _on_bumpers(self, record: BumperState, time: float, ns: int, stamp: fm.Timestamp) -> None:
-        self._bumpers.log(self._bumper_scene(time, record.pressed), log_time=ns)
+        self._bumpers.log(self._bumper_scene(time, record.pressed).encode(), ns)
 
     def _on_notice(self, record: Notice, time: float, ns: int, stamp: fm.Timestamp) -> None:
         if record.event in ("control", "idle", "stop"):
@@ -414,13 +476,13 @@ class FoxgloveChannels:
                 self._write_header(0.0)
             if self._true_path.recent or self._odometry_path.recent:
                 self._send_paths(self._piece_started, whole=True)
-            json_channels = [*self._records.values(), self._control]
-            for channel in json_channels:
+            channels = [*self._records.values(), self._control, *self._view_channels]
+            for channel in channels:
                 channel.close()
-            # The SDK keeps every JSON channel it makes in a module registry (for
-            # its foxglove.log); forgotten here, or each trace written would stay.
+            # The SDK keeps every channel it makes in a module registry (for its
+            # foxglove.log); forgotten here, or each trace written would stay.
             registry = getattr(foxglove.channel, "_channels_by_id", {})
-            for channel in json_channels:
+            for channel in channels:
                 registry.pop(channel.id(), None)
 
     # -- the views ------------------------------------------------------------------
@@ -446,7 +508,7 @@ class FoxgloveChannels:
             raise ValueError("the header comes first")
         self._bases["header"].log(_record_json(self._header, "header"), _ns(time))
         if self._header.world is not None:
-            self._world_message = self._world_scene(time, World(self._header.world))
+            self._world_message = self._world_scene(time, World(self._header.world)).encode()
         self._republish(time)
 
     def _republish(self, time: float) -> None:
@@ -455,9 +517,9 @@ class FoxgloveChannels:
         ns = _ns(time)
         stamp = _stamp(time)
         origin = _transform(stamp, "world", self._start, "odom")
-        self._tf.log(fm.FrameTransforms(transforms=[origin]), log_time=ns)
+        self._tf.log(fm.FrameTransforms(transforms=[origin]).encode(), ns)
         if self._world_message is not None:
-            self._world.log(self._world_message, log_time=ns)
+            self._world.log(self._world_message, ns)
 
     def _send_paths(self, time: float, whole: bool = False) -> None:
         """Each path's recent part, or (every :data:`PATH_WHOLE`, and at the end)
@@ -469,25 +531,25 @@ class FoxgloveChannels:
         if whole or time - self._whole_started >= PATH_WHOLE:
             for path in paths:
                 path.consolidate()
-            self._paths.log(
-                fm.SceneUpdate(entities=[p.entity(stamp, whole=True) for p in paths]), log_time=ns
-            )
+            wholes = fm.SceneUpdate(entities=[p.entity(stamp, whole=True) for p in paths])
+            self._paths.log(wholes.encode(), ns)
             self._whole_started = time
-        self._recent.log(
-            fm.SceneUpdate(entities=[p.entity(stamp, whole=False) for p in paths]), log_time=ns
-        )
+        recent = fm.SceneUpdate(entities=[p.entity(stamp, whole=False) for p in paths])
+        self._recent.log(recent.encode(), ns)
         self._piece_started = time
         self._republish(time)
 
     def _scan(
         self, stamp: fm.Timestamp, ranges: Sequence[float], geometry: SensorGeometry
-    ) -> fm.LaserScan:
+    ) -> fm.LaserScan | None:
         """A LaserScan from the body's centre; no echo stays infinite (ROS's REP
         117: nothing within range).  An evenly spaced ring: one range a sensor, its
         offset added.  Any other layout: a fan of :data:`FAN_SLOTS` bearings, each
         echo's end point (from its sensor's place, along its bearing) in the slot
         of its bearing from the centre, every other slot NaN (nothing drawn)."""
         bearings, places, offsets = geometry
+        if not bearings:
+            return None
         if offsets is not None:
             return fm.LaserScan(
                 timestamp=stamp,
@@ -495,7 +557,7 @@ class FoxgloveChannels:
                 pose=self._identity,
                 start_angle=bearings[0],
                 end_angle=bearings[-1],
-                ranges=[r + o for r, o in zip(ranges, offsets, strict=False)],
+                ranges=list(map(operator.add, ranges, offsets)),
             )
         step = math.tau / FAN_SLOTS
         fan = [math.nan] * FAN_SLOTS
@@ -634,7 +696,7 @@ class _Path:
         self.recent: list[fm.Point3] = []
 
     def add(self, pose: Pose) -> None:
-        self.recent.append(fm.Point3(x=pose.x, y=pose.y, z=0.01))
+        self.recent.append(fm.Point3(x=pose.x, y=pose.y))
 
     def consolidate(self) -> None:
         self.whole += self.recent
@@ -685,18 +747,23 @@ def _ns(seconds: float) -> int:
 
 def _stamp(seconds: float) -> fm.Timestamp:
     """Robot seconds as a message's timestamp: the very nanoseconds of its log time."""
-    ns = _ns(seconds)
-    return fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+    return fm.Timestamp(*divmod(_ns(seconds), 1_000_000_000))
 
 
 # -- the file -----------------------------------------------------------------------
 
 
-class McapTraceWriter:
+class McapTraceWriter(HoldingWriter):
     """The MCAP :class:`~.trace.TraceWriter`: opened with the header, then
     ``write(record)``, ``flush()`` (ends the current chunk, so what was written so
     far survives the process), ``close(end)``; also a context manager.
-    Overwrites ``path``."""
+    Overwrites ``path``.
+
+    As every :class:`~.trace.HoldingWriter`, it holds the records written and
+    turns them into their messages together (at most ``batch`` held), when a
+    flush ends a chunk and at the close: a held record is no more at risk than
+    one in the chunk being filled, as neither is in the file before the chunk
+    ends."""
 
     def __init__(
         self,
@@ -705,12 +772,14 @@ class McapTraceWriter:
         *,
         chunk_size: int = CHUNK_SIZE,
         flush_every: float = SYNC_EVERY,
+        batch: int = BATCH_RECORDS,
     ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._context = foxglove.Context()
         # zstd at level 1: as small as the default level here, and faster; on the
         # writing thread, as a run on a busy machine gains nothing from more.
+        # (lz4 costs about as much here and makes the file a third larger.)
         options = MCAPWriteOptions(
             chunk_size=chunk_size,
             compression_level=1,
@@ -721,35 +790,28 @@ class McapTraceWriter:
             self.path, allow_overwrite=True, context=self._context, writer_options=options
         )
         self._channels = FoxgloveChannels(self._context)
-        self._closed = False
-        self._flush_every = flush_every
-        self._flushed = time.monotonic()
+        super().__init__(
+            hand_every=flush_every, closed=f"{self.path}: the trace is closed", batch=batch
+        )
         self._channels.write(header)
 
-    def write(self, record: BaseModel) -> None:
-        if self._closed:
-            raise ValueError(f"{self.path}: the trace is closed")
-        self._channels.write(record)
+    def _encode(self, records: Sequence[BaseModel]) -> None:
+        write = self._channels.write
+        for record in records:
+            write(record)
 
-    def flush(self) -> None:
-        """End the current chunk, at most once every ``flush_every`` s of wall time
-        (:data:`~.trace.SYNC_EVERY`: a run asks every quarter of a second of robot
+    def _hand_over(self) -> None:
+        """End the current chunk (at most once every ``flush_every`` s of wall time,
+        :data:`~.trace.SYNC_EVERY`: a run asks every quarter of a second of robot
         time, and a chunk each time would be small, compress badly and cost an
         index each); a chunk also ends when it reaches ``chunk_size``."""
-        if not self._closed and time.monotonic() - self._flushed >= self._flush_every:
-            self._writer.flush()
-            self._flushed = time.monotonic()
+        self._writer.flush()
 
-    def close(self, end: TraceEnd | None = None) -> None:
-        """Write ``end`` (if the run got that far), the paths whole, the footer."""
-        if self._closed:
-            return
+    def _finish(self) -> None:
+        """The paths whole, the footer."""
         try:
-            if end is not None:
-                self._channels.write(end)
-        finally:
-            self._closed = True
             self._channels.close()
+        finally:
             self._writer.close()
 
     def __enter__(self) -> McapTraceWriter:
