@@ -37,6 +37,7 @@ from .geometry import (
     FloatArray,
     Rays,
     SegmentGrid,
+    Workspace,
     cast,
     cast_banded,
     cast_distance,
@@ -194,6 +195,7 @@ class Sensors:
         self._specular_below = math.cos(math.radians(sonar.critical_angle_deg)) * np.hypot(
             e[:, 0], e[:, 1]
         )
+        self._work = Workspace()
         # Infrared rays: from where the sensors sit.
         irs = description.infrared
         self.infrared_count = self._ir_count = len(irs)
@@ -281,13 +283,13 @@ class Sensors:
             rays = self._sonar_rays.at_poses(poses)
         near = self.grid.near(x0, y0, _NEAR_BAND)
         far = self.grid.near(x0, y0, self._sonar_reach)
-        t, hit, denom = cast_banded(rays, near, far, self._sonar_settled)
+        t, hit, denom = cast_banded(rays, near, far, self._sonar_settled, self._work)
         count = len(self._sonar_rays.tmax)
         distances = self._per_infrared(t[count:].copy()) if fused else None
         t, hit, denom = t[:count], hit[:count], denom[:count]
         if self.sonar.specular and len(far):
             np.abs(denom, out=denom)
-            t[denom < self._specular_below[hit]] = np.inf
+            t[denom < self._specular_below.take(hit)] = np.inf
         ranges: FloatArray = np.minimum.reduceat(t, self._sonar_starts)
         if rng is not None:
             draws = rng.standard_normal(self.sonar_count)
@@ -411,9 +413,9 @@ class _RingAndInfrared:
     groups) at the reading's pose.  The rows are exactly those of
     :meth:`_LocalRays.at_poses` and :meth:`_LocalRays.at_pose` joined (each a BLAS
     matrix product of at least two rows by a pose matrix, as there), built with no
-    joining and no allocation but the pose features."""
+    joining and in memory kept from one call to the next."""
 
-    __slots__ = ("_features", "_local", "_out", "_rays", "_take")
+    __slots__ = ("_features", "_local", "_matrices", "_out", "_placed", "_rays", "_take")
 
     def __init__(self, sonar: _LocalRays, infrared: _LocalRays, per_group: int) -> None:
         sonar_rays, infrared_rays = len(sonar.tmax), len(infrared.tmax)
@@ -435,6 +437,8 @@ class _RingAndInfrared:
         self._features[:, 7] = 1.0  # (the constant features: 0 and 1)
         pose_of_group = np.minimum(np.arange(groups), sonars)
         self._take = pose_of_group[:, None] * POSE_FEATURES + pose_take()[None, :]
+        self._matrices = np.empty(self._take.shape)  # each group's pose matrix, flattened
+        self._placed = self._matrices.reshape(-1, 6, 6)
 
     def at_poses(self, poses: FloatArray, pose: tuple[float, float, float]) -> Rays:
         """Sonar ``k``'s rays at ``poses[k]``, then the infrared's at ``pose`` (valid
@@ -442,8 +446,8 @@ class _RingAndInfrared:
         features = self._features
         pose_features_of(poses, features[:-1])
         features[-1] = pose_features(*pose)
-        matrices = pose_matrices_of(features, self._take).reshape(-1, 6, 6)
-        np.matmul(self._local, matrices, out=self._out)
+        pose_matrices_of(features, self._take, out=self._matrices)
+        np.matmul(self._local, self._placed, out=self._out)
         return self._rays
 
 
