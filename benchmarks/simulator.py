@@ -9,8 +9,10 @@ grid, no culling), measured in the same run, so the ratio means the same on any
 machine.  Single thread.  The two worlds are the same floor plan at the same
 density, one of about 50 segments and one of about 500: a grid of 5 x 5 m rooms
 with a box in each, the robot driving a circle in one room.  As a detail it also
-reports the physics step alone (``physics_us_*``: kinematics and contact), which the
-ratio includes.  Prints one JSON line.
+reports the physics step alone (``physics_us_*``: kinematics and contact) and the
+exact cast alone (``cast_us_*``: the ring's and the infrared's rays, placed once,
+against the segments the ring casts them against, with no placing, culling, noise
+or reduction), both of which the ratio includes.  Prints one JSON line.
 
     python -m benchmarks.simulator
 """
@@ -26,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from commanding_sensors.sim import SimulatedRobot, World
-from commanding_sensors.sim.geometry import FloatArray
+from commanding_sensors.sim.geometry import FloatArray, Rays, Workspace, cast_banded
+from commanding_sensors.sim.sensors import _NEAR_BAND
 
 ROOM = 5.0
 BASELINE_RAYS = 120
@@ -121,15 +124,37 @@ def physics_seconds(world: World, steps: int) -> float:
     return seconds_per_call(robot.step, steps)
 
 
+def cast_seconds(world: World, steps: int) -> float:
+    """The exact cast alone, at the start pose: a detail of the full step, not part
+    of the ratio."""
+    robot = SimulatedRobot(world, seed=1)
+    sensors = robot.sensors
+    x, y, heading = world.start
+    poses = np.tile([x, y, heading], (sensors.sonar_count, 1))
+    rays = Rays(
+        np.concatenate(
+            [sensors._sonar_rays.at_poses(poses).rows, sensors._ir_rays.at_pose(x, y, heading).rows]
+        ),
+        sensors._ring_and_ir_tmax,
+    )
+    near, far = world.grid.near(x, y, _NEAR_BAND), world.grid.near(x, y, sensors._sonar_reach)
+    work = Workspace()
+    return seconds_per_call(
+        lambda: cast_banded(rays, near, far, sensors._sonar_settled, work), steps
+    )
+
+
 def measure(world: World, steps: int) -> dict[str, float]:
     step = step_seconds(world, steps)
     baseline = baseline_seconds(world, steps)
     physics = physics_seconds(world, steps)
+    cast = cast_seconds(world, steps)
     return {
         "step_us": step * 1e6,
         "baseline_us": baseline * 1e6,
         "ratio": step / baseline,
         "physics_us": physics * 1e6,
+        "cast_us": cast * 1e6,
     }
 
 
@@ -146,11 +171,13 @@ def main(steps: int = 3000) -> None:
                 "baseline_us_small": round(at_small["baseline_us"], 1),
                 "ratio_small": round(at_small["ratio"], 3),
                 "physics_us_small": round(at_small["physics_us"], 1),
+                "cast_us_small": round(at_small["cast_us"], 1),
                 "segments_large": len(large.segments),
                 "step_us_large": round(at_large["step_us"], 1),
                 "baseline_us_large": round(at_large["baseline_us"], 1),
                 "ratio_large": round(at_large["ratio"], 3),
                 "physics_us_large": round(at_large["physics_us"], 1),
+                "cast_us_large": round(at_large["cast_us"], 1),
             }
         )
     )
