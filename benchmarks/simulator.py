@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from commanding_sensors.sim import SimulatedRobot, World
-from commanding_sensors.sim.geometry import FloatArray, Rays, Workspace, cast_banded
+from commanding_sensors.sim.geometry import FloatArray, Rays, cast_banded
 from commanding_sensors.sim.sensors import _NEAR_BAND
 
 ROOM = 5.0
@@ -138,10 +138,7 @@ def cast_seconds(world: World, steps: int) -> float:
         sensors._ring_and_ir_tmax,
     )
     near, far = world.grid.near(x, y, _NEAR_BAND), world.grid.near(x, y, sensors._sonar_reach)
-    work = Workspace()
-    return seconds_per_call(
-        lambda: cast_banded(rays, near, far, sensors._sonar_settled, work), steps
-    )
+    return seconds_per_call(lambda: cast_banded(rays, near, far, sensors._sonar_settled), steps)
 
 
 def measure(world: World, steps: int) -> dict[str, float]:

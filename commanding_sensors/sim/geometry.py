@@ -243,31 +243,10 @@ def cast_distance(rays: Rays, cand: Candidates) -> FloatArray:
     return best
 
 
-class Workspace:
-    """Scratch memory for the caster's ``(4, R, m)`` products, kept from one cast to
-    the next (a sensor casting every cycle allocates nothing large); grows to the
-    largest product asked for."""
-
-    __slots__ = ("_store",)
-
-    def __init__(self) -> None:
-        self._store = np.empty(0)
-
-    def products(self, rays: int, segments: int) -> FloatArray:
-        size = 4 * rays * segments
-        if len(self._store) < size:
-            self._store = np.empty(size)
-        return self._store[:size].reshape(4, rays, segments)
-
-
-def _penalised(
-    rays: Rays, cand: Candidates, work: Workspace | None = None
-) -> tuple[FloatArray, FloatArray]:
+def _penalised(rays: Rays, cand: Candidates) -> tuple[FloatArray, FloatArray]:
     """The ``(R, m)`` ray parameters of every ray-segment pair, a crossing outside
-    its segment penalised (see :func:`_cast`), and the denominators ``cross(d, e)``
-    (in ``work``'s memory if given: valid until its next use)."""
-    out = None if work is None else work.products(len(rays.tmax), len(cand.index))
-    denom, t, side, flag = np.matmul(rays.rows, cand.block, out=out)  # four (R, m) blocks
+    its segment penalised (see :func:`_cast`), and the denominators ``cross(d, e)``."""
+    denom, t, side, flag = np.matmul(rays.rows, cand.block)  # four (R, m) blocks
     t /= denom
     side *= flag  # < 0: a and b strictly on the same side of the ray's line
     np.less(side, 0.0, out=flag, casting="unsafe")  # 1.0 where outside the segment
@@ -276,9 +255,7 @@ def _penalised(
     return t, denom
 
 
-def _cast(
-    rays: Rays, cand: Candidates, denoms: bool, work: Workspace | None = None
-) -> tuple[FloatArray, IntArray, FloatArray]:
+def _cast(rays: Rays, cand: Candidates, denoms: bool) -> tuple[FloatArray, IntArray, FloatArray]:
     """:func:`cast`, and with ``denoms`` also ``cross(d, e)`` of each ray with the
     segment it hit (else an empty array).
 
@@ -294,7 +271,7 @@ def _cast(
     count = len(rays.tmax)
     if len(cand.index) == 0:
         return np.full(count, np.inf), np.zeros(count, dtype=np.intp), np.ones(count)
-    t, denom = _penalised(rays, cand, work)
+    t, denom = _penalised(rays, cand)
     hit = t.view(np.uint64).argmin(axis=1)
     at = hit + _row_starts(count, len(cand.index))  # where each hit is in t and denom
     best = t.take(at)
@@ -312,7 +289,7 @@ _EMPTY = np.zeros(0)
 
 
 def cast_banded(
-    rays: Rays, near: Candidates, far: Candidates, settled: float, work: Workspace | None = None
+    rays: Rays, near: Candidates, far: Candidates, settled: float
 ) -> tuple[FloatArray, IntArray, FloatArray]:
     """:func:`cast` in two passes: every ray against the ``near`` segments, then only
     the rays that found nothing closer than ``settled`` against the ``far`` ones.
@@ -322,15 +299,14 @@ def cast_banded(
     Correct when every segment missing from ``near`` is farther than ``settled``
     from every ray origin (the caller picks ``settled`` so): a crossing found at
     ``t <= settled`` cannot be beaten by such a segment.  When ``far`` is small
-    one pass against it is cheaper, and that is what happens.  ``work``: scratch
-    memory to reuse (see :class:`Workspace`).
+    one pass against it is cheaper, and that is what happens.
     """
     if len(far) <= _ONE_PASS:
-        return _cast(rays, far, True, work)
-    t, hit, denom = _cast(rays, near, True, work)
+        return _cast(rays, far, True)
+    t, hit, denom = _cast(rays, near, True)
     open_rays = np.flatnonzero(t > settled)
     if len(open_rays):
-        t2, hit2, denom2 = _cast(rays.subset(open_rays), far, True, work)
+        t2, hit2, denom2 = _cast(rays.subset(open_rays), far, True)
         t[open_rays] = t2
         hit[open_rays] = hit2
         denom[open_rays] = denom2
@@ -392,7 +368,7 @@ def pose_matrices_of(
     feature (``+ 0.0``: no ``-0.0``, as in a matrix product's sum), so this is
     exactly the matrix product of the features with a table of signs.  Written into
     ``out`` (shaped as ``take``) if given."""
-    matrices = features.take(take, out=out)
+    matrices = features.take(take, out=out, mode="clip")  # (no buffering: in range)
     matrices *= _POSE_SIGN
     matrices += 0.0
     return matrices

@@ -37,7 +37,6 @@ from .geometry import (
     FloatArray,
     Rays,
     SegmentGrid,
-    Workspace,
     cast,
     cast_banded,
     cast_distance,
@@ -195,7 +194,6 @@ class Sensors:
         self._specular_below = math.cos(math.radians(sonar.critical_angle_deg)) * np.hypot(
             e[:, 0], e[:, 1]
         )
-        self._work = Workspace()
         # Infrared rays: from where the sensors sit.
         irs = description.infrared
         self.infrared_count = self._ir_count = len(irs)
@@ -283,7 +281,7 @@ class Sensors:
             rays = self._sonar_rays.at_poses(poses)
         near = self.grid.near(x0, y0, _NEAR_BAND)
         far = self.grid.near(x0, y0, self._sonar_reach)
-        t, hit, denom = cast_banded(rays, near, far, self._sonar_settled, self._work)
+        t, hit, denom = cast_banded(rays, near, far, self._sonar_settled)
         count = len(self._sonar_rays.tmax)
         distances = self._per_infrared(t[count:].copy()) if fused else None
         t, hit, denom = t[:count], hit[:count], denom[:count]

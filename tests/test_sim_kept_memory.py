@@ -1,6 +1,6 @@
-"""The sonar ring and the infrared cast in memory kept from one cast to the next
-read, bit for bit, what casting them apart in fresh memory reads, at any pose
-(hypothesis draws them), in small and large worlds, and whatever was cast before."""
+"""The sonar ring and the infrared, placed together in memory kept from one cast to
+the next, read bit for bit what casting them apart in fresh memory reads, at any
+pose (hypothesis draws them), in small and large worlds, whatever was cast before."""
 
 from __future__ import annotations
 
@@ -13,7 +13,6 @@ from hypothesis import strategies as st
 
 from commanding_sensors.description import load_description
 from commanding_sensors.sim import SimulatedRobot, World
-from commanding_sensors.sim.geometry import Workspace, cast, cast_banded
 from commanding_sensors.sim.sensors import Sensors
 
 WORLDS = Path(__file__).resolve().parent.parent / "examples" / "worlds"
@@ -79,19 +78,3 @@ def test_the_ring_and_infrared_read_alike_in_kept_and_in_fresh_memory(
     assert infrared.tobytes() == other.infrared_distances(*end).tobytes()
     again, _ = other.ring_and_infrared(poses, end, np.random.default_rng(seed))
     assert again.tobytes() == ring.tobytes()
-
-
-def test_a_workspace_grown_and_reused_casts_as_fresh_memory_does() -> None:
-    """Casts against ever larger, then smaller, candidate sets through one workspace
-    give what each gives alone."""
-    world = building(9, 7)
-    sensors = SimulatedRobot(world).sensors
-    rays = sensors._sonar_rays.at_poses(np.tile(world.start, (24, 1)))
-    work = Workspace()
-    x, y, _ = world.start
-    for radius in (1.0, 4.0, 12.0, 30.0, 2.0, math.inf, 0.5):
-        cand = world.grid.near(x, y, radius)
-        t, hit, _ = cast_banded(rays, cand, cand, 0.0, work)
-        alone_t, alone_hit = cast(rays, cand)
-        assert t.tobytes() == alone_t.tobytes()
-        assert hit[np.isfinite(t)].tolist() == alone_hit[np.isfinite(t)].tolist()
