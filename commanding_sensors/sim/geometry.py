@@ -354,18 +354,21 @@ def pose_features_of(poses: FloatArray, out: FloatArray) -> FloatArray:
     features = out.view(np.complex128)  # (K, 4): e, x + i y, z, 0 + 1i
     e, p, z = features[:, 0], features[:, 1], features[:, 2]
     np.exp(-1j * poses[:, 2], out=e)
-    p.real, p.imag = poses[:, 0], poses[:, 1]
+    out[:, 2:4] = poses[:, :2]  # p
     np.multiply(p, e, out=z)
     return out
 
 
-def pose_matrices_of(features: FloatArray, take: IntArray) -> FloatArray:
+def pose_matrices_of(
+    features: FloatArray, take: IntArray, out: FloatArray | None = None
+) -> FloatArray:
     """The pose matrices, flattened, whose entries are ``features.flat[take]`` (each
     index in ``take`` is a feature's position in the flattened ``features``, plus
     :func:`_pose_layout`'s table for its entry), signed.  Each entry is one signed
     feature (``+ 0.0``: no ``-0.0``, as in a matrix product's sum), so this is
-    exactly the matrix product of the features with a table of signs."""
-    matrices = features.take(take)
+    exactly the matrix product of the features with a table of signs.  Written into
+    ``out`` (shaped as ``take``) if given."""
+    matrices = features.take(take, out=out, mode="clip")  # (no buffering: in range)
     matrices *= _POSE_SIGN
     matrices += 0.0
     return matrices
