@@ -23,35 +23,15 @@ import json
 import math
 import time
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
 from commanding_sensors.sim import SimulatedRobot, World
 from commanding_sensors.sim.geometry import FloatArray, Rays, cast_banded
 from commanding_sensors.sim.sensors import _NEAR_BAND
+from commanding_sensors.testing import building
 
-ROOM = 5.0
 BASELINE_RAYS = 120
-
-
-def building(nx: int, ny: int) -> World:
-    """``nx x ny`` rooms (4 walls each) with a 1 x 0.6 m box in each: 8 segments a room."""
-    rooms: list[dict[str, Any]] = []
-    boxes: list[dict[str, Any]] = []
-    for i in range(nx):
-        for j in range(ny):
-            x, y = i * ROOM, j * ROOM
-            rooms.append({"min": [x, y], "max": [x + ROOM, y + ROOM]})
-            boxes.append({"center": [x + 3.8, y + 3.6], "size": [1.0, 0.6], "angle_deg": 20.0})
-    middle = (nx // 2 * ROOM + 1.6, ny // 2 * ROOM + 2.0)
-    data = {
-        "name": f"building {nx}x{ny}",
-        "start": {"x": middle[0], "y": middle[1], "heading_deg": 0.0},
-        "rooms": rooms,
-        "boxes": boxes,
-    }
-    return World.from_dict(data, source="<benchmark>")
 
 
 def plain_cast(o: FloatArray, d: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
@@ -156,7 +136,7 @@ def measure(world: World, steps: int) -> dict[str, float]:
 
 
 def main(steps: int = 3000) -> None:
-    small, large = building(3, 2), building(9, 7)
+    small, large = building(3, 2, start_in_middle=True), building(9, 7, start_in_middle=True)
     at_small, at_large = measure(small, steps), measure(large, steps)
     print(
         json.dumps(

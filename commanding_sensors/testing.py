@@ -1,5 +1,6 @@
 """A small robot that only records what it is told: for tests, benchmarks and for
-trying the server without a simulator.
+trying the server without a simulator; and :func:`building`, the grid of rooms
+the simulator's tests and benchmark measure in.
 
 It moves nowhere and senses nothing (every range is ``inf``), but it keeps the
 motion state a real base would report, records every command it executed and every
@@ -26,6 +27,7 @@ from .robot import (
     RobotState,
     SonarScan,
 )
+from .sim.world import World
 
 _MOTION_OF = {
     CommandName.GO_FRWD: Motion.FORWARD,
@@ -170,3 +172,28 @@ async def _take(seconds: float) -> None:
         await asyncio.get_running_loop().create_future()
     elif seconds > 0:
         await asyncio.sleep(seconds)
+
+
+ROOM = 5.0
+"""m: the side of one room of :func:`building`"""
+
+
+def building(nx: int, ny: int, *, start_in_middle: bool = False) -> World:
+    """A grid of ``nx x ny`` rooms of ``ROOM`` x ``ROOM`` (4 walls each), each with
+    a 1 x 0.6 m box tilted 20 degrees: 8 segments a room, so ``building(3, 2)`` has
+    48 and ``building(9, 7)`` 504.  The robot starts 1.6 m and 2 m into the first
+    room, or into the middle one."""
+    rooms = [
+        {"min": [ROOM * i, ROOM * j], "max": [ROOM * (i + 1), ROOM * (j + 1)]}
+        for i in range(nx)
+        for j in range(ny)
+    ]
+    boxes = [
+        {"center": [ROOM * i + 3.8, ROOM * j + 3.6], "size": [1.0, 0.6], "angle_deg": 20.0}
+        for i in range(nx)
+        for j in range(ny)
+    ]
+    i, j = (nx // 2, ny // 2) if start_in_middle else (0, 0)
+    start = {"x": ROOM * i + 1.6, "y": ROOM * j + 2.0, "heading_deg": 0.0}
+    data = {"name": f"building {nx}x{ny}", "start": start, "rooms": rooms, "boxes": boxes}
+    return World.from_dict(data)

@@ -14,22 +14,9 @@ from commanding_sensors import sonar_angles
 from commanding_sensors.description import load_description
 from commanding_sensors.sim import SimConfig, SimulatedRobot, SonarConfig, World, WorldError
 from commanding_sensors.sim.geometry import FloatArray, Rays, pose_matrices, pose_matrix
+from commanding_sensors.testing import building
 
 WORLDS = Path(__file__).resolve().parent.parent / "examples" / "worlds"
-
-
-def building(nx: int, ny: int) -> World:
-    """A grid of 5 x 5 m rooms, each with a tilted box: 8 segments a room."""
-    rooms = [
-        {"min": [5 * i, 5 * j], "max": [5 * i + 5, 5 * j + 5]} for i in range(nx) for j in range(ny)
-    ]
-    boxes = [
-        {"center": [5 * i + 3.8, 5 * j + 3.6], "size": [1.0, 0.6], "angle_deg": 20.0}
-        for i in range(nx)
-        for j in range(ny)
-    ]
-    start = {"x": 1.6, "y": 2.0}
-    return World.from_dict({"start": start, "rooms": rooms, "boxes": boxes})
 
 
 PLAIN = SonarConfig(rays_per_cone=1, noise=0.0, specular=False, min_range=0.0, max_range=100.0)

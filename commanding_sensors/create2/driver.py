@@ -52,6 +52,7 @@ from typing import Any, Self
 
 from ..commands import Command, CommandName
 from ..description import RobotDescription, load_description
+from ..lifetime import reap
 from ..robot import (
     BumperState,
     CliffState,
@@ -525,10 +526,7 @@ class Create2Robot:
         self._halt()
         self._send(bytes([Opcode.PAUSE_RESUME_STREAM, 0, Opcode.START]))
         if self._keeper is not None:
-            self._keeper.cancel()
-            for outcome in await asyncio.gather(self._keeper, return_exceptions=True):
-                if isinstance(outcome, Exception):
-                    log.error("create2: the link task had failed: %r", outcome)
+            await reap(self._keeper, "create2: the link task")
             self._keeper = None
         port, self._port = self._port, None
         if port is not None:
