@@ -2,13 +2,16 @@
 on a pty, in real time, seed 1, with the same client code as on the simulator
 (``--robot pioneer:...``): each succeeds.
 
-The six runs go side by side on one event loop (each with its own simulator,
-emulator, driver, server and clients), so the test takes as long as the longest
-run, not the sum; they are mostly waiting (a few seconds of CPU in all)."""
+The three runs of a transport go side by side on one event loop (each with its
+own simulator, emulator, driver, server and clients), so a test takes as long as
+the longest run, not the sum.  Not all six at once: on a busy 2-core machine six
+real-time simulators in one process fell behind the firmware's 1 s sonar timeout."""
 
 from __future__ import annotations
 
 import asyncio
+
+import pytest
 
 from commanding_sensors import clock
 from commanding_sensors.description import load_description
@@ -32,9 +35,10 @@ async def over_arcos(experiment: Experiment, transport: str) -> RunResult:
         )
 
 
-def test_experiments_1_2_3_succeed_over_arcos_on_tcp_and_a_pty() -> None:
+@pytest.mark.parametrize("transport", ["tcp", "pty"])
+def test_experiments_1_2_3_succeed_over_arcos(transport: str) -> None:
     async def all_runs() -> list[tuple[str, RunResult]]:
-        runs = [(e, t) for t in ("tcp", "pty") for e in EXPERIMENTS]
+        runs = [(e, transport) for e in EXPERIMENTS]
         async with asyncio.TaskGroup() as tasks:
             started = [tasks.create_task(over_arcos(e, t)) for e, t in runs]
         return [(f"{e.name} over {t}", s.result()) for (e, t), s in zip(runs, started, strict=True)]
