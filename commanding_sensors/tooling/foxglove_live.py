@@ -18,7 +18,6 @@ viewer drops its oldest messages, never the run's.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from types import TracebackType
 from typing import Any
 
 import foxglove
@@ -89,17 +88,6 @@ class FoxgloveLive(HoldingWriter):
             self._channels.close()
         finally:
             self._server.stop()
-
-    def __enter__(self) -> FoxgloveLive:
-        return self
-
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        error: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def layout() -> fl.Layout:

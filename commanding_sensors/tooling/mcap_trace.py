@@ -43,7 +43,6 @@ import typing
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from functools import cache
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import foxglove
@@ -813,17 +812,6 @@ class McapTraceWriter(HoldingWriter):
             self._channels.close()
         finally:
             self._writer.close()
-
-    def __enter__(self) -> McapTraceWriter:
-        return self
-
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        error: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def write_mcap_trace(

@@ -31,7 +31,8 @@ import re
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import IO, Annotated, Any, Literal, Protocol
+from types import TracebackType
+from typing import IO, Annotated, Any, Literal, Protocol, Self
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
@@ -302,6 +303,17 @@ class HoldingWriter:
     def _finish(self) -> None:
         """Hand over the rest and close the file."""
         raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()
 
 
 class JsonLinesWriter(HoldingWriter):
